@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Creates .venv/ at the repository root with a Python >= 3.12 and installs the package (editable, test extras).
+# Idempotent: re-installs only when pyproject.toml changed since the last successful install.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$root/.venv"
+stamp="$venv/.torl-installed"
+
+python_ok() { "$1" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' >/dev/null 2>&1; }
+
+find_python() {
+    local candidate
+    for candidate in python3.13 python3.12; do
+        if command -v "$candidate" >/dev/null 2>&1 && python_ok "$candidate"; then
+            command -v "$candidate"; return 0
+        fi
+    done
+    local pyenv_root="${PYENV_ROOT:-$HOME/.pyenv}"
+    for candidate in "$pyenv_root"/versions/3.13*/bin/python3 "$pyenv_root"/versions/3.12*/bin/python3 \
+                     /usr/bin/python3.13 /usr/bin/python3.12 /usr/local/bin/python3.13 /usr/local/bin/python3.12; do
+        if [ -x "$candidate" ] && python_ok "$candidate"; then
+            echo "$candidate"; return 0
+        fi
+    done
+    return 1
+}
+
+if [ -x "$venv/bin/python" ] && ! python_ok "$venv/bin/python"; then
+    echo "bootstrap: $venv has Python < 3.12; recreating it" >&2
+    rm -rf "$venv"
+fi
+if [ ! -x "$venv/bin/python" ]; then
+    if ! py="$(find_python)"; then
+        echo "bootstrap: no Python >= 3.12 found (looked for python3.13/python3.12 on PATH, in \$PYENV_ROOT/versions and /usr/bin)." >&2
+        echo "bootstrap: lerobot 0.6.1 needs Python >= 3.12; install one (e.g. 'pyenv install 3.12' or 'apt-get install python3.12-venv') and rerun." >&2
+        exit 1
+    fi
+    echo "bootstrap: creating .venv with $py ($("$py" --version 2>&1))"
+    "$py" -m venv "$venv"
+fi
+
+want="$(sha256sum "$root/pyproject.toml" | cut -d' ' -f1)"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    echo "bootstrap: installing lerobot_policy_torl (editable, [test]) into .venv — the first time pulls torch (~6 GB)"
+    "$venv/bin/python" -m pip install --quiet --upgrade pip
+    "$venv/bin/python" -m pip install --quiet -e "$root[test]"
+    echo "$want" > "$stamp"
+fi

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The project's test command: hermetic and offline (every cache in a temp dir, no Hub access).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+"$root/scripts/bootstrap.sh"
+scratch="$(mktemp -d -t torl-tests-XXXXXX)"
+trap 'rm -rf "$scratch"' EXIT
+export HF_HOME="$scratch/hf" HF_LEROBOT_HOME="$scratch/lerobot" XDG_CACHE_HOME="$scratch/cache" \
+       HF_LEROBOT_CALIBRATION="$scratch/calibration" MPLCONFIGDIR="$scratch/mpl" \
+       HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1 TRANSFORMERS_OFFLINE=1 MUJOCO_GL=egl \
+       PYOPENGL_PLATFORM=egl WANDB_MODE=disabled TOKENIZERS_PARALLELISM=false
+cd "$root"
+exec "$root/.venv/bin/python" -m pytest "$@"
