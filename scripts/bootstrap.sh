@@ -3,27 +3,32 @@
 # Idempotent: re-installs only when pyproject.toml changed since the last successful install.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-venv="$root/.venv"
+venv="${TORL_VENV:-$root/.venv}"
 stamp="$venv/.torl-installed"
 
 python_ok() { "$1" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' >/dev/null 2>&1; }
 
 find_python() {
     local candidate
-    for candidate in python3.13 python3.12; do
+    for candidate in python3.12 python3.13; do
         if command -v "$candidate" >/dev/null 2>&1 && python_ok "$candidate"; then
             command -v "$candidate"; return 0
         fi
     done
     local pyenv_root="${PYENV_ROOT:-$HOME/.pyenv}"
-    for candidate in "$pyenv_root"/versions/3.13*/bin/python3 "$pyenv_root"/versions/3.12*/bin/python3 \
-                     /usr/bin/python3.13 /usr/bin/python3.12 /usr/local/bin/python3.13 /usr/local/bin/python3.12; do
+    for candidate in "$pyenv_root"/versions/3.12*/bin/python3 "$pyenv_root"/versions/3.13*/bin/python3 \
+                     /usr/bin/python3.12 /usr/bin/python3.13 /usr/local/bin/python3.12 /usr/local/bin/python3.13; do
         if [ -x "$candidate" ] && python_ok "$candidate"; then
             echo "$candidate"; return 0
         fi
     done
     return 1
 }
+
+if [ "${1:-}" = "--find-python" ]; then
+    find_python || { echo "bootstrap: no Python >= 3.12 found" >&2; exit 1; }
+    exit 0
+fi
 
 if [ -x "$venv/bin/python" ] && ! python_ok "$venv/bin/python"; then
     echo "bootstrap: $venv has Python < 3.12; recreating it" >&2

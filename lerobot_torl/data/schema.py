@@ -11,7 +11,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 SCHEMA_VERSION = 1
-INFO_KEY = "torl_schema"  # extra key written into meta/info.json (stage labels, control sources, version)
+# LeRobot's DatasetInfo drops unknown top-level keys of meta/info.json, but keeps extra keys inside a
+# feature entry: the stage label names live in features["stage"]["labels"], the control-source names in
+# features["complementary_info.is_intervention"]["labels"], the schema version in features["observation.wrench"].
+LABELS_KEY = "labels"
+VERSION_KEY = "torl_schema_version"
 
 FPS = 20  # control / logging rate of the paper's rig [paper]
 CAMERAS = ("global", "fisheye", "wrist")
@@ -87,27 +91,34 @@ def make_features(options: SchemaOptions = SchemaOptions()) -> dict[str, dict]:
             "names": ["height", "width", "channels"],
         }
     features[STATE] = {"dtype": "float32", "shape": (STATE_DIM,), "names": list(STATE_NAMES)}
-    features[WRENCH] = {"dtype": "float32", "shape": (WRENCH_DIM,), "names": list(WRENCH_NAMES)}
+    features[WRENCH] = {
+        "dtype": "float32",
+        "shape": (WRENCH_DIM,),
+        "names": list(WRENCH_NAMES),
+        VERSION_KEY: SCHEMA_VERSION,
+    }
     if options.include_taxels:
         for pad in PADS:
             features[tactile_key(pad)] = {"dtype": "float32", "shape": TAXEL_SHAPE, "names": list(TAXEL_NAMES)}
     features[ACTION] = {"dtype": "float32", "shape": (ACTION_DIM,), "names": list(ACTION_NAMES)}
-    features[IS_INTERVENTION] = {"dtype": "float32", "shape": (1,), "names": ["is_intervention"]}
-    features[STAGE] = {"dtype": "int64", "shape": (1,), "names": ["stage"]}
+    features[IS_INTERVENTION] = {
+        "dtype": "float32",
+        "shape": (1,),
+        "names": ["is_intervention"],
+        LABELS_KEY: list(CONTROL_SOURCES),
+    }
+    features[STAGE] = {"dtype": "int64", "shape": (1,), "names": ["stage"], LABELS_KEY: list(options.stage_labels)}
     features[REWARD] = {"dtype": "float32", "shape": (1,), "names": ["reward"]}
     features[DONE] = {"dtype": "bool", "shape": (1,), "names": ["done"]}
     return features
 
 
-def schema_info(options: SchemaOptions) -> dict:
-    """The block stored under ``meta/info.json[INFO_KEY]``: what the integer columns mean."""
-    return {
-        "version": SCHEMA_VERSION,
-        "stage_labels": list(options.stage_labels),
-        "control_sources": list(CONTROL_SOURCES),
-        "wrench_units": "N, N*m, pad (sensor) frame, force applied by the object on the pad",
-        "state_units": "rad (joints), m (gripper opening)",
-    }
+def stage_labels_of(features: dict) -> tuple[str, ...]:
+    """The stage label names a dataset declares (``features["stage"]["labels"]``)."""
+    entry = features.get(STAGE)
+    if entry is None or LABELS_KEY not in entry:
+        raise KeyError(f"dataset has no '{STAGE}' column with '{LABELS_KEY}' (the stage label names)")
+    return tuple(entry[LABELS_KEY])
 
 
 @dataclass

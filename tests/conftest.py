@@ -1,0 +1,31 @@
+"""Shared fixtures. Helpers live in tests/torl_testing.py (importable from every test folder)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from torl_testing import write_synthetic_dataset  # noqa: E402
+
+# The suite is offline and hermetic even when pytest is started by hand (scripts/test.sh sets these too).
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@pytest.fixture(scope="session")
+def synthetic_dataset(tmp_path_factory) -> Path:
+    """A read-only 2-episode x 30-frame dataset with images (PNG in parquet). Copy it before editing."""
+    return write_synthetic_dataset(tmp_path_factory.mktemp("datasets") / "synthetic")
+
+
+@pytest.fixture
+def dataset_copy(synthetic_dataset, tmp_path) -> Path:
+    dst = tmp_path / "copy"
+    shutil.copytree(synthetic_dataset, dst)
+    return dst
