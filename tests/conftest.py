@@ -29,3 +29,12 @@ def dataset_copy(synthetic_dataset, tmp_path) -> Path:
     dst = tmp_path / "copy"
     shutil.copytree(synthetic_dataset, dst)
     return dst
+
+
+@pytest.fixture(autouse=True)
+def _forget_registered_training_dataset():
+    """A policy built with dataset_meta registers its training dataset process-wide; tests start clean."""
+    yield
+    from lerobot_torl.data import processor_steps
+
+    processor_steps._training_dataset.clear()

@@ -17,6 +17,8 @@ since (w_i - w_t)/std equals the difference of the MEAN_STD-normalised samples.
 
 from __future__ import annotations
 
+import logging
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,20 +38,36 @@ from lerobot_torl.data.wrench import (
     future_residuals,
 )
 
+logger = logging.getLogger(__name__)
+
 WRENCH_HISTORY = "observation.wrench_history"
 WRENCH_HISTORY_IS_PAD = "observation.wrench_history_is_pad"
 WRENCH_FUTURE_RESIDUAL = "wrench_future_residual"
 WRENCH_FUTURE_RESIDUAL_IS_PAD = "wrench_future_residual_is_pad"
 
 
-def wrench_std_from_stats(dataset_stats: dict | None, eps: float = 1e-6) -> list[float]:
-    """The per-channel wrench std every method uses (floored so a silent channel does not blow up)."""
+# LeRobot's NormalizerProcessorStep divides MEAN_STD features by (std + 1e-8); using the same denominator
+# keeps the centred history bit-for-bit equal to differences of normalised observation.wrench samples.
+NORMALIZER_EPS = 1e-8
+
+# The dataset the current process trains on, registered by the policy from the ``dataset_meta`` that
+# LeRobot's make_policy passes: it wins over the root stored in a checkpoint's processor config, so
+# fine-tuning a checkpoint (``--policy.path=…``) on another dataset reads the right wrench table.
+_training_dataset: dict[str, object] = {}
+
+
+def register_training_dataset(root: str | os.PathLike, fps: float) -> None:
+    _training_dataset.update(root=str(root), fps=float(fps))
+
+
+def wrench_std_from_stats(dataset_stats: dict | None, eps: float = NORMALIZER_EPS) -> list[float]:
+    """The per-channel wrench denominator every method uses: the dataset std plus LeRobot's eps."""
     if not dataset_stats or schema.WRENCH not in dataset_stats or "std" not in dataset_stats[schema.WRENCH]:
         raise KeyError(f"dataset stats have no '{schema.WRENCH}' std; run `torl-dataset stats` on the dataset")
     std = np.asarray(dataset_stats[schema.WRENCH]["std"], dtype=np.float64).reshape(-1)
     if std.shape != (schema.WRENCH_DIM,):
         raise ValueError(f"'{schema.WRENCH}' std must have {schema.WRENCH_DIM} entries, got {std.shape}")
-    return np.maximum(std, eps).tolist()
+    return (std + eps).tolist()
 
 
 @ProcessorStepRegistry.register("torl_wrench_windows")
@@ -68,26 +86,51 @@ class WrenchWindowsProcessorStep(ProcessorStep):
         if len(self.wrench_std) != schema.WRENCH_DIM:
             raise ValueError(f"wrench_std must have {schema.WRENCH_DIM} entries, got {len(self.wrench_std)}")
         self._table: WrenchWindowTable | None = None
+        self._table_source: tuple[str, float] | None = None
+
+    def _resolve_source(self) -> tuple[str, float]:
+        root, fps = self.dataset_root, self.fps
+        if _training_dataset and _training_dataset["root"] != root:
+            logger.info("torl_wrench_windows: reading wrench windows from the training dataset %s (config had %s)",
+                        _training_dataset["root"], root)
+            root, fps = str(_training_dataset["root"]), float(_training_dataset["fps"])
+        if root is None:
+            raise RuntimeError("torl_wrench_windows got a batch with 'index' but knows no dataset to read wrench from")
+        return root, fps
 
     @property
     def table(self) -> WrenchWindowTable:
-        if self._table is None:
+        source = self._resolve_source()
+        if self._table is None or self._table_source != source:
             from lerobot_torl.data.io import load_wrench_table
 
-            if self.dataset_root is None:
-                raise RuntimeError("torl_wrench_windows got a batch with 'index' but has no dataset_root")
+            root, fps = source
             self._table = WrenchWindowTable(
-                load_wrench_table(self.dataset_root), self.fps, self.history_len, self.history_window_s, self.future_horizon
+                load_wrench_table(root), fps, self.history_len, self.history_window_s, self.future_horizon
             )
+            self._table_source = source
         return self._table
+
+    def _check_same_dataset(self, rows: np.ndarray, complementary: dict) -> None:
+        """The batch's episode_index must match the table's: a mismatch means another dataset's table."""
+        episode = complementary.get("episode_index")
+        if episode is None:
+            return
+        episode = episode.detach().cpu().numpy() if isinstance(episode, torch.Tensor) else np.asarray(episode)
+        if not np.array_equal(np.ravel(episode), self.table.episode_index[rows]):
+            raise RuntimeError(
+                f"torl_wrench_windows: batch frames do not belong to the dataset at {self._table_source[0]} "
+                "(episode_index differs); the wrench table must come from the dataset being trained on"
+            )
 
     def __call__(self, transition):
         complementary = transition.get(TransitionKey.COMPLEMENTARY_DATA) or {}
-        if "index" not in complementary or self.dataset_root is None:
+        if "index" not in complementary or (self.dataset_root is None and not _training_dataset):
             return transition
         index = complementary["index"]
-        index = index.detach().cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index)
-        windows = self.table.windows(np.atleast_1d(index))
+        index = np.atleast_1d(index.detach().cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index))
+        windows = self.table.windows(index)
+        self._check_same_dataset(self.table.rows(index), complementary)
         std = np.asarray(self.wrench_std, dtype=np.float32)
         history = centred_history(windows.history, windows.current) / std
         residual = future_residuals(windows.future, windows.current) / std

@@ -93,6 +93,7 @@ class WrenchWindowTable:
         if np.any(np.diff(index) <= 0):
             raise ValueError("wrench table must be sorted by a strictly increasing 'index'")
         self.row_of_index = {int(i): r for r, i in enumerate(index)}
+        self.episode_index = episode
         starts = np.r_[True, episode[1:] != episode[:-1]]
         start_rows = np.flatnonzero(starts)
         end_rows = np.r_[start_rows[1:] - 1, len(index) - 1]

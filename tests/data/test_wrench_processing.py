@@ -130,3 +130,33 @@ def test_missing_wrench_stats_is_a_clear_error():
 
     with pytest.raises(KeyError, match="observation.wrench"):
         wrench_std_from_stats({"observation.state": {"std": [1.0] * 7}})
+
+
+def test_training_dataset_registered_by_the_policy_wins_over_the_checkpoint_root(synthetic_dataset, tmp_path):
+    """Fine-tuning: the preprocessor comes from a checkpoint trained on another dataset."""
+    from lerobot.processor import TransitionKey
+
+    from lerobot_torl.data.processor_steps import WRENCH_HISTORY, WrenchWindowsProcessorStep, register_training_dataset
+
+    other = write_synthetic_dataset(tmp_path / "other", episodes=3, length=10, cameras=(), image_shape=(8, 8, 3))
+    step = WrenchWindowsProcessorStep(wrench_std=[1.0] * 12, dataset_root=str(other), fps=20)
+    batch = {TransitionKey.OBSERVATION: {},
+             TransitionKey.COMPLEMENTARY_DATA: {"index": torch.tensor([45]), "episode_index": torch.tensor([1])}}
+    with pytest.raises((RuntimeError, KeyError), match="not in the dataset|do not belong"):
+        step(batch)  # frame 45 of the training dataset does not exist in the checkpoint's dataset
+    register_training_dataset(synthetic_dataset, 20)
+    history = step(batch)[TransitionKey.OBSERVATION][WRENCH_HISTORY][0].numpy()
+    raw, _ = hand_history(1, 15, step_frames=4.0, length=30)
+    np.testing.assert_allclose(history, raw - expected_wrench(1, 15), atol=1e-5)
+
+
+def test_batch_from_another_dataset_is_detected(synthetic_dataset, tmp_path):
+    from lerobot.processor import TransitionKey
+
+    from lerobot_torl.data.processor_steps import WrenchWindowsProcessorStep
+
+    step = WrenchWindowsProcessorStep(wrench_std=[1.0] * 12, dataset_root=str(synthetic_dataset), fps=20)
+    batch = {TransitionKey.OBSERVATION: {},
+             TransitionKey.COMPLEMENTARY_DATA: {"index": torch.tensor([5]), "episode_index": torch.tensor([1])}}
+    with pytest.raises(RuntimeError, match="episode_index differs"):
+        step(batch)

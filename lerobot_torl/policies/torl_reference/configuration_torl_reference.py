@@ -1,0 +1,189 @@
+"""Config of the Stage I reference policy ``torl_reference`` (method.md §3, baselines §5).
+
+A subclass of LeRobot's ``PI05Config``: every pi0.5 field (chunk size, flow-matching schedule, optimizer
+and scheduler presets, image resolution, tokenizer length, ...) keeps its meaning; the fields below add the
+backbone size, the tokenizer choice, the wrench modules and the baseline/ablation switches.
+
+Kept light on purpose (LeRobot imports it at plugin discovery): dataclasses only, no model code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
+from lerobot.policies.pi05.configuration_pi05 import PI05Config
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+WRENCH_KEY = "observation.wrench"
+STATE_DIM = 7  # 6 joints + gripper (lerobot_torl.data.schema.STATE_DIM)
+WRENCH_DIM = 12  # [left fx..tz, right fx..tz]
+
+BACKBONES = ("pi05", "small")
+FUSIONS = ("torl", "ta_vla", "forcevla", "none")
+TOKENIZERS = ("paligemma", "torl_offline")
+PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
+
+
+@PreTrainedConfig.register_subclass("torl_reference")
+@dataclass
+class TorlReferenceConfig(PI05Config):
+    """Wrench-aware pi0.5 (TORL-VLA Stage I) and the baselines that share its backbone.
+
+    Shapes: d_vl = VLM width (2048 for pi05), d_ae = action-expert width (1024 for pi05),
+    H = ``chunk_size`` (50), J = ``wrench_history_len`` (10).
+    """
+
+    # --- backbone -------------------------------------------------------------------------------------
+    # "pi05": PaliGemma-2B + Gemma-300M (3.6 B params, what the paper fine-tunes).
+    # "small": the same architecture with tiny SigLIP/Gemma towers (the ``small_*`` fields) for CPU
+    # training, the sim twin and tests.
+    backbone: str = "pi05"
+    # pi0.5 weights (a local directory or Hub repo with model.safetensors, e.g. "lerobot/pi05_base") loaded
+    # strictly into the backbone when the policy is built from scratch; the wrench modules start fresh.
+    pretrained_backbone: str | None = None
+    # "paligemma": PaliGemma's tokenizer (gated on the Hub; must be in the HF cache when offline).
+    # "torl_offline": the small byte-level BPE shipped with this package (small backbone only).
+    tokenizer: str = "paligemma"
+    small_vlm_width: int = 64
+    small_vlm_mlp_dim: int = 128
+    small_expert_width: int = 32
+    small_expert_mlp_dim: int = 64
+    small_depth: int = 2  # shared by VLM and expert (pi05's joint attention pairs their layers)
+    small_head_dim: int = 8  # 8 heads, 1 KV head are fixed by pi05's joint attention
+    small_vision_width: int = 32
+    small_vision_mlp_dim: int = 64
+    small_vision_layers: int = 1
+    small_vision_heads: int = 2
+    small_patch_size: int = 8
+
+    # --- wrench modules (method §3) -------------------------------------------------------------------
+    # "torl": TORL-VLA (history token, late fusion, soft MoE, horizon projection, zero-init bypass).
+    # "ta_vla": history token injected on the action-expert side + future-wrench prediction.
+    # "forcevla": current wrench token, late fusion, sparse top-k MoE; no history/bypass/future wrench.
+    # "none": the pi0.5 baseline, no wrench input at all.
+    fusion: str = "torl"
+    # torl ablations (method §5); ignored by the other fusions, which fix them as documented.
+    use_history_token: bool = True  # False: the wrench token encodes the current wrench only
+    predict_future_wrench: bool = True  # False: the joint variable is the action chunk only
+    use_moe: bool = True  # False: one dense expert MLP instead of the routed mixture
+    use_bypass: bool = True  # False: G_t = Pi_tac(F_t) only (no alpha * P^H_tac(z_tac))
+    wrench_history_len: int = 10  # J samples over wrench_history_window_s, current-centred
+    wrench_history_window_s: float = 2.0  # [paper] 2.0 s -> spacing 0.2 s
+    control_fps: float = 20.0  # rate of select_action calls; the deployment history buffer assumes it
+    wrench_dim: int = WRENCH_DIM
+    lambda_w: float = 0.3  # weight of the future-wrench part of the flow-matching loss
+    wrench_encoder_hidden: int = 256
+    fusion_num_heads: int = 8
+    num_experts: int = 4  # M
+    expert_mlp_ratio: int = 2  # expert hidden = ratio * d_vl
+    forcevla_top_k: int = 1  # ForceVLA's sparse routing: top-k experts per token (dense compute, see docs)
+    horizon_num_heads: int = 8
+
+    # Receding horizon: the paper executes K=10 of the H=50 reference steps (0.5 s at 20 Hz).
+    n_action_steps: int = 10
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.QUANTILES,  # pi0.5's state tokenizer needs state in [-1, 1]
+            "ACTION": NormalizationMode.QUANTILES,
+            "ENV": NormalizationMode.MEAN_STD,  # observation.wrench (declared as ENV, see validate_features)
+        }
+    )
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check_choice("backbone", self.backbone, BACKBONES)
+        _check_choice("fusion", self.fusion, FUSIONS)
+        _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
+        if self.use_relative_actions:
+            raise ValueError("--policy.use_relative_actions must stay false: torl_reference converts chunks to deltas "
+                             "relative to the query state inside the policy (method §2) and outputs absolute targets")
+        if self.tokenizer == "torl_offline" and self.backbone == "pi05" and self.pretrained_backbone:
+            raise ValueError(
+                "--policy.tokenizer=torl_offline cannot drive pretrained pi0.5 weights (their embedding rows are "
+                "PaliGemma token ids); use --policy.tokenizer=paligemma with --policy.pretrained_backbone"
+            )
+        if self.predict_future_wrench_effective and STATE_DIM + self.wrench_dim > self.max_action_dim:
+            raise ValueError(
+                f"the joint variable needs {STATE_DIM}+{self.wrench_dim} dims but max_action_dim={self.max_action_dim}"
+            )
+        if self.num_experts < 1 or not 1 <= self.forcevla_top_k <= self.num_experts:
+            raise ValueError(f"need num_experts >= 1 and 1 <= forcevla_top_k <= num_experts, got "
+                             f"{self.num_experts}, {self.forcevla_top_k}")
+
+    # What each fusion actually switches on, in one place (the model and the docs read these).
+    @property
+    def uses_wrench(self) -> bool:
+        return self.fusion != "none"
+
+    @property
+    def history_token_effective(self) -> bool:
+        return {"torl": self.use_history_token, "ta_vla": True, "forcevla": False, "none": False}[self.fusion]
+
+    @property
+    def predict_future_wrench_effective(self) -> bool:
+        return {"torl": self.predict_future_wrench, "ta_vla": True, "forcevla": False, "none": False}[self.fusion]
+
+    @property
+    def moe_effective(self) -> bool:
+        return {"torl": self.use_moe, "ta_vla": False, "forcevla": True, "none": False}[self.fusion]
+
+    @property
+    def bypass_effective(self) -> bool:
+        return {"torl": self.use_bypass, "ta_vla": False, "forcevla": False, "none": False}[self.fusion]
+
+    @property
+    def late_fusion_effective(self) -> bool:
+        return self.fusion in ("torl", "forcevla")
+
+    @property
+    def joint_dim(self) -> int:
+        """Width of the flow-matching variable: action (7) [+ future wrench residual (12)]."""
+        return STATE_DIM + (self.wrench_dim if self.predict_future_wrench_effective else 0)
+
+    @property
+    def tokenizer_name(self) -> str:
+        """What ``AutoTokenizer.from_pretrained`` gets (the offline one resolves inside the package)."""
+        return PALIGEMMA_TOKENIZER if self.tokenizer == "paligemma" else "torl_offline"
+
+    def validate_features(self) -> None:
+        """Keep only what the policy consumes: cameras, ``observation.state`` and (with wrench) the wrench.
+
+        ``observation.wrench`` is re-declared as an ENV feature so LeRobot's single NormalizerProcessorStep
+        normalises it MEAN_STD (the same statistics for every wrench-consuming method, method §2) while the
+        state stays QUANTILES. Stage labels, control source, taxels and the wrench windows the preprocessor
+        adds are not policy inputs.
+        """
+        kept: dict[str, PolicyFeature] = {}
+        for key, feature in self.input_features.items():
+            if feature.type is FeatureType.VISUAL and key.startswith(OBS_IMAGES):
+                kept[key] = feature
+            elif key == OBS_STATE:
+                kept[key] = feature
+            elif key == WRENCH_KEY and self.uses_wrench:
+                kept[key] = PolicyFeature(type=FeatureType.ENV, shape=tuple(feature.shape))
+        if self.uses_wrench and self.input_features and WRENCH_KEY not in kept:
+            raise ValueError(
+                f"--policy.fusion={self.fusion} needs the input feature '{WRENCH_KEY}' (shape ({self.wrench_dim},)) "
+                f"but the dataset/env provides only {sorted(self.input_features)}; use --policy.fusion=none "
+                "for the pi0.5 baseline without wrench"
+            )
+        if WRENCH_KEY in kept and tuple(kept[WRENCH_KEY].shape) != (self.wrench_dim,):
+            raise ValueError(f"'{WRENCH_KEY}' must have shape ({self.wrench_dim},), got {kept[WRENCH_KEY].shape}")
+        action = self.output_features.get(ACTION)
+        if action is not None and tuple(action.shape) != (STATE_DIM,):
+            raise ValueError(f"'{ACTION}' must have shape ({STATE_DIM},) (6 joints + gripper), got {action.shape}")
+        state = kept.get(OBS_STATE)
+        if state is not None and tuple(state.shape) != (STATE_DIM,):
+            raise ValueError(f"'{OBS_STATE}' must have shape ({STATE_DIM},), got {state.shape}")
+        if self.input_features and OBS_STATE not in kept:
+            raise ValueError(f"the dataset/env provides no '{OBS_STATE}' (needed for the prompt and delta actions)")
+        self.input_features = kept
+        super().validate_features()
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"--policy.{name}={value!r} is not one of {list(choices)}")

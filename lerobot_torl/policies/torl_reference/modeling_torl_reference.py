@@ -1,0 +1,424 @@
+"""TORL-VLA Stage I reference policy (method.md §3) on LeRobot's pi0.5, plus its baselines (§5).
+
+What is LeRobot's and what is ours:
+- LeRobot (reused unchanged): ``PI05Pytorch.embed_prefix``/``embed_suffix``/``denoise_step``, the joint-attention
+  ``PaliGemmaWithExpertModel.forward``, adaRMS time conditioning, mask helpers, ``euler_integrate`` over the
+  prefix KV cache, ``PI05Policy._preprocess_images``/``select_action`` queueing.
+- Ours: the wrench guidance G_t (``wrench_modules.WrenchGuidance``), the joint action+wrench flow variable,
+  delta-chunk actions, the masked loss with lambda_w, strict pi0.5 weight loading, ``reference_query``.
+
+Where the guidance enters [decision, method §3.5]: S is the action expert's final (normed) hidden states and
+G_t is added before the joint head: v = action_out_proj(S + G_t). Since the head is linear this equals
+``denoise_step(...) + G_t W_out^T``, so LeRobot's sampler and KV cache run unchanged and G_t (which depends
+on the observation only) is computed once per query.
+
+The joint variable lives in pi0.5's padded 32-dim action slot: dims 0..6 = delta action chunk (normalised),
+dims 7..18 = future wrench residuals (w_{t+k} - w_t) / std. The pi0.5 ``action_in_proj``/``action_out_proj``
+are therefore the joint input/output heads and their checkpoint keys load unchanged.
+"""
+
+from __future__ import annotations
+
+import builtins
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor
+
+from lerobot.configs import NormalizationMode
+from lerobot.policies.common.flow_matching import euler_integrate
+from lerobot.policies.common.vla_utils import make_att_2d_masks, pad_vector, prepare_attention_masks_4d
+from lerobot.policies.pi05.modeling_pi05 import PI05Policy
+from lerobot.policies.pretrained import PreTrainedPolicy, T
+from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
+
+from lerobot_torl.data.processor_steps import (
+    WRENCH_FUTURE_RESIDUAL,
+    WRENCH_FUTURE_RESIDUAL_IS_PAD,
+    WRENCH_HISTORY,
+    register_training_dataset,
+)
+from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history
+
+from . import processor_torl_reference  # noqa: F401 - registers torl_tokenizer_processor for pipeline loading
+from .backbone import TorlBackbone, load_pretrained_backbone
+from .configuration_torl_reference import STATE_DIM, WRENCH_KEY, TorlReferenceConfig
+from .wrench_modules import WrenchGuidance
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class ReferenceQuery:
+    """Everything one reference-model query yields (one VLA forward; Stage II reuses it, method §4).
+
+    Shapes: B batch, H = chunk_size, N prefix length, d_vl VLM width. ``None`` where the variant lacks it.
+    """
+
+    actions: Tensor  # (B, H, 7) absolute targets, normalised as LeRobot's postprocessor expects
+    actions_absolute: Tensor  # (B, H, 7) absolute targets in rad / m
+    wrench_residual: Tensor | None  # (B, H, 12) predicted w_{t+k} - w_t in N / N·m
+    wrench_future: Tensor | None  # (B, H, 12) predicted absolute w_{t+k} in N / N·m (residual + w_t)
+    wrench_residual_normalised: Tensor | None  # (B, H, 12) the same residual in dataset-std units
+    prefix_hidden: Tensor  # (B, N, d_vl) final VLM prefix hidden states P_t
+    prefix_valid: Tensor  # (B, N) bool, False on padding
+    prefix_pooled: Tensor  # (B, d_vl) masked mean of P_t
+    wrench_token: Tensor | None  # (B, d_vl) z_tac
+    z_vla: Tensor | None  # (B, d_vl) compact VLA token (needs a trained token encoder)
+
+
+def _mode(value) -> NormalizationMode:
+    return value if isinstance(value, NormalizationMode) else NormalizationMode(value)
+
+
+def affine_from_stats(stats: dict | None, key: str, mode, dim: int) -> tuple[Tensor, Tensor]:
+    """(scale, offset) with raw = normalised * scale + offset, exactly LeRobot's inverse normalisation."""
+    nan = torch.full((dim,), float("nan"))
+    if not stats or key not in stats:
+        return nan, nan.clone()
+    entry = {k: torch.as_tensor(np.asarray(v), dtype=torch.float32).reshape(-1) for k, v in stats[key].items()
+             if k in ("mean", "std", "min", "max", "q01", "q99", "q10", "q90")}
+    mode = _mode(mode)
+
+    def span(lo, hi):
+        d = entry[hi] - entry[lo]
+        return torch.where(d == 0, torch.full_like(d, 1e-8), d) / 2.0
+
+    try:
+        if mode is NormalizationMode.IDENTITY:
+            return torch.ones(dim), torch.zeros(dim)
+        if mode is NormalizationMode.MEAN_STD:
+            return entry["std"], entry["mean"]
+        if mode is NormalizationMode.MIN_MAX:
+            return span("min", "max"), entry["min"] + span("min", "max")
+        if mode is NormalizationMode.QUANTILES:
+            return span("q01", "q99"), entry["q01"] + span("q01", "q99")
+        if mode is NormalizationMode.QUANTILE10:
+            return span("q10", "q90"), entry["q10"] + span("q10", "q90")
+    except KeyError as exc:
+        raise KeyError(f"dataset stats for '{key}' lack '{exc.args[0]}' needed by {mode.value} normalisation") from None
+    raise ValueError(f"unsupported normalisation mode {mode} for '{key}'")
+
+
+class TorlReferencePolicy(PI05Policy):
+    """``--policy.type=torl_reference``: the wrench-aware pi0.5 reference model and its baselines."""
+
+    config_class = TorlReferenceConfig
+    name = "torl_reference"
+
+    def __init__(self, config: TorlReferenceConfig, dataset_stats: dict | None = None, **kwargs):
+        PreTrainedPolicy.__init__(self, config)  # PI05Policy.__init__ would build the fixed-size backbone
+        config.validate_features()
+        self.config = config
+        self.init_rtc_processor()
+        self.model = TorlBackbone(config)
+        self.model.rtc_processor = self.rtc_processor
+        if config.gradient_checkpointing:
+            self.model.gradient_checkpointing_enable()
+        self.guidance = None
+        if config.uses_wrench:
+            self.guidance = WrenchGuidance(config, self.model.vlm_width, self.model.expert_width)
+        if not config.late_fusion_effective:
+            self._freeze_unread_prefix_tail()
+        self._register_stats(dataset_stats)
+        dataset_meta = kwargs.get("dataset_meta")
+        if config.uses_wrench and getattr(dataset_meta, "root", None) is not None:
+            # lerobot-train: the wrench windows come from the dataset being trained on, even when the
+            # preprocessor was loaded from a checkpoint trained elsewhere (fine-tuning).
+            register_training_dataset(dataset_meta.root, dataset_meta.fps)
+        logger.info(
+            "torl_reference: backbone=%s fusion=%s tokenizer=%s joint_dim=%d wrench params=%d",
+            config.backbone, config.fusion, config.tokenizer, config.joint_dim,
+            sum(p.numel() for p in self.guidance.parameters()) if self.guidance is not None else 0,
+        )
+        if config.pretrained_backbone and not config.pretrained_path:
+            load_pretrained_backbone(self.model, config.pretrained_backbone)
+        if next(self.parameters()).device.type != "meta":
+            self.to(config.device)
+        self.reset()
+
+    def _freeze_unread_prefix_tail(self) -> None:
+        """Freeze the VLM weights whose output nothing reads when P_t is not fused.
+
+        The action expert reads only the prefix keys/values of each layer, so the last VLM layer's attention
+        output projection, MLP, post-attention norm and the final norm never receive a gradient in pi0.5
+        (LeRobot runs DDP with find_unused_parameters=True for this). Freezing them changes nothing in
+        training (AdamW skips grad-less parameters) and leaves no unused trainable parameter.
+        """
+        language_model = self.model.paligemma_with_expert.paligemma.model.language_model
+        last = language_model.layers[-1]
+        for module in (last.self_attn.o_proj, last.mlp, last.post_attention_layernorm, language_model.norm):
+            for p in module.parameters():
+                p.requires_grad_(False)
+
+    # --- statistics (saved with the checkpoint, so evaluation needs no dataset) ----------------------------
+
+    def _register_stats(self, stats: dict | None) -> None:
+        mapping = self.config.normalization_mapping
+        for name, key, kind, dim in (("action", ACTION, "ACTION", STATE_DIM), ("state", OBS_STATE, "STATE", STATE_DIM),
+                                     ("wrench", WRENCH_KEY, "ENV", self.config.wrench_dim)):
+            scale, offset = affine_from_stats(stats, key, mapping.get(kind, NormalizationMode.IDENTITY), dim)
+            self.register_buffer(f"{name}_scale", scale)
+            self.register_buffer(f"{name}_offset", offset)
+
+    def _check_stats(self, *names: str) -> None:
+        for name in names:
+            if torch.isnan(getattr(self, f"{name}_scale")).any():
+                raise RuntimeError(
+                    f"torl_reference has no dataset statistics for '{name}' (built without dataset_stats and not "
+                    "loaded from a checkpoint); build it through make_policy(cfg, ds_meta=...) or from_pretrained"
+                )
+
+    # --- delta chunks (method §2) ---------------------------------------------------------------------
+
+    def _state_raw(self, state: Tensor) -> Tensor:
+        return state[..., :STATE_DIM] * self.state_scale + self.state_offset
+
+    def to_delta(self, actions: Tensor, state: Tensor) -> Tensor:
+        """Normalised absolute chunk (B, H, 7) -> delta chunk relative to the query state, in action-scale units."""
+        self._check_stats("action", "state")
+        raw = actions * self.action_scale + self.action_offset
+        return (raw - self._state_raw(state)[:, None]) / self.action_scale
+
+    def from_delta(self, delta: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        """Delta chunk -> (normalised absolute chunk, absolute chunk in rad / m)."""
+        self._check_stats("action", "state")
+        raw = delta * self.action_scale + self._state_raw(state)[:, None]
+        return (raw - self.action_offset) / self.action_scale, raw
+
+    # --- wrench input ------------------------------------------------------------------------------------
+
+    def reset(self):
+        super().reset()
+        self._wrench_buffer = WrenchHistoryBuffer(self.config.control_fps, self.config.wrench_history_len,
+                                                  self.config.wrench_history_window_s)
+        self._buffer_batch = None
+
+    @staticmethod
+    def current_wrench(batch: dict[str, Tensor]) -> Tensor:
+        """Normalised w_t as (B, 12); LeRobot's AddBatchDimension step leaves an unbatched (12,) wrench as is."""
+        wrench = batch[WRENCH_KEY].float()
+        return wrench.unsqueeze(0) if wrench.dim() == 1 else wrench
+
+    def observe_wrench(self, batch: dict[str, Tensor]) -> None:
+        """Push this control step's normalised ``observation.wrench`` into the rolling history (deployment).
+
+        ``select_action`` calls it every step; code that calls ``predict_action_chunk``/``reference_query``
+        directly either calls it every control step or passes ``observation.wrench_history`` itself.
+        """
+        if self.guidance is None or WRENCH_KEY not in batch:
+            return
+        wrench = self.current_wrench(batch).detach().cpu().numpy()
+        if self._buffer_batch is not None and wrench.shape[0] != self._buffer_batch:
+            raise ValueError(f"batch size changed from {self._buffer_batch} to {wrench.shape[0]} without policy.reset()")
+        self._buffer_batch = wrench.shape[0]
+        self._wrench_buffer.push(wrench)
+
+    def wrench_window(self, batch: dict[str, Tensor]) -> Tensor:
+        """The encoder input: centred history (B, J, 12) or, without the history token, w_t (B, 1, 12)."""
+        if WRENCH_KEY not in batch:
+            raise KeyError(f"--policy.fusion={self.config.fusion} needs '{WRENCH_KEY}' in the batch; got {sorted(batch)}")
+        if not self.config.history_token_effective:
+            return self.current_wrench(batch).unsqueeze(1)
+        if WRENCH_HISTORY in batch:
+            history = batch[WRENCH_HISTORY].float()
+        else:
+            if self.training:
+                raise KeyError(
+                    f"training batch lacks '{WRENCH_HISTORY}': the preprocessor's torl_wrench_windows step did not "
+                    "run (is the batch missing 'index', or was the step built without dataset_root?)"
+                )
+            if len(self._wrench_buffer) == 0:
+                self.observe_wrench(batch)
+            samples, _ = self._wrench_buffer.history()
+            current = self.current_wrench(batch).detach().cpu().numpy()
+            history = torch.from_numpy(np.ascontiguousarray(centred_history(samples, current), dtype=np.float32))
+        device = batch[WRENCH_KEY].device
+        if history.shape[1:] != (self.config.wrench_history_len, self.config.wrench_dim):
+            raise ValueError(f"'{WRENCH_HISTORY}' must be (B, {self.config.wrench_history_len}, "
+                             f"{self.config.wrench_dim}), got {tuple(history.shape)}")
+        return history.to(device)
+
+    def _guidance_velocity(self, prefix: Tensor, prefix_valid: Tensor, batch) -> tuple[Tensor | None, Tensor | None]:
+        """(G_t W_out^T padded to max_action_dim, z_tac) or (None, None) for fusion=none."""
+        if self.guidance is None:
+            return None, None
+        guidance, z_tac = self.guidance(prefix.float(), prefix_valid, self.wrench_window(batch))
+        return F.linear(guidance, self.model.action_out_proj.weight.float()), z_tac
+
+    # --- training ---------------------------------------------------------------------------------------
+
+    def joint_target(self, batch: dict[str, Tensor]) -> Tensor:
+        """Flow-matching target x (B, H, max_action_dim): [delta actions | future wrench residuals | 0-pad]."""
+        parts = [self.to_delta(batch[ACTION].float(), batch[OBS_STATE].float())]
+        if self.config.predict_future_wrench_effective:
+            if WRENCH_FUTURE_RESIDUAL not in batch:
+                raise KeyError(f"training batch lacks '{WRENCH_FUTURE_RESIDUAL}' (the torl_wrench_windows step adds it)")
+            residual = batch[WRENCH_FUTURE_RESIDUAL].float()
+            if residual.shape[1] != self.config.chunk_size:
+                raise ValueError(f"'{WRENCH_FUTURE_RESIDUAL}' has horizon {residual.shape[1]}, chunk_size is "
+                                 f"{self.config.chunk_size}")
+            parts.append(residual)
+        return pad_vector(torch.cat(parts, dim=-1), self.config.max_action_dim)
+
+    def flow_losses(self, batch, x: Tensor, noise: Tensor, time: Tensor) -> Tensor:
+        """Per-element squared error (B, H, max_action_dim) of the velocity at x_s = s*noise + (1-s)*x."""
+        images, img_masks = self._preprocess_images(batch)
+        tokens, masks = batch[OBS_LANGUAGE_TOKENS], batch[OBS_LANGUAGE_ATTENTION_MASK]
+        s = time[:, None, None]
+        x_t = s * noise + (1 - s) * x
+        u_t = noise - x
+        model = self.model
+        prefix_embs, prefix_pad, prefix_att = model.embed_prefix(images, img_masks, tokens, masks)
+        suffix_embs, suffix_pad, suffix_att, adarms_cond = model.embed_suffix(x_t, time)
+        if model.paligemma_with_expert.paligemma.model.language_model.layers[0].self_attn.q_proj.weight.dtype == torch.bfloat16:
+            suffix_embs = suffix_embs.to(dtype=torch.bfloat16)
+            prefix_embs = prefix_embs.to(dtype=torch.bfloat16)
+        pad_masks = torch.cat([prefix_pad, suffix_pad], dim=1)
+        att_masks = torch.cat([prefix_att, suffix_att], dim=1)
+        att_4d = prepare_attention_masks_4d(make_att_2d_masks(pad_masks, att_masks))
+        position_ids = torch.cumsum(pad_masks, dim=1) - 1
+
+        def joint_pass(prefix_embs, suffix_embs, att_4d, position_ids, adarms_cond):
+            # LeRobot's PI05Pytorch.forward discards the prefix output; the wrench fusion needs it.
+            (prefix_out, suffix_out), _ = model.paligemma_with_expert.forward(
+                attention_mask=att_4d, position_ids=position_ids, past_key_values=None,
+                inputs_embeds=[prefix_embs, suffix_embs], use_cache=False, adarms_cond=[None, adarms_cond],
+            )
+            return prefix_out, suffix_out
+
+        prefix_out, suffix_out = model._apply_checkpoint(joint_pass, prefix_embs, suffix_embs, att_4d, position_ids,
+                                                         adarms_cond)
+        v_t = model.action_out_proj(suffix_out[:, -self.config.chunk_size:].to(torch.float32))
+        guidance_v, _ = self._guidance_velocity(prefix_out, prefix_pad, batch)
+        if guidance_v is not None:
+            v_t = v_t + guidance_v
+        return F.mse_loss(u_t, v_t, reduction="none")
+
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean", noise: Tensor | None = None,
+                time: Tensor | None = None) -> tuple[Tensor, dict]:
+        """L = masked mean action MSE + lambda_w * masked mean future-wrench MSE (method §3.6)."""
+        x = self.joint_target(batch)
+        noise = self.model.sample_noise(x.shape, x.device) if noise is None else noise
+        time = self.model.sample_time(x.shape[0], x.device) if time is None else time
+        losses = self.flow_losses(batch, x, noise, time)
+        action_valid = ~batch["action_is_pad"] if "action_is_pad" in batch else torch.ones(losses.shape[:2], dtype=torch.bool, device=x.device)
+        action_loss = _masked_mean(losses[..., :STATE_DIM], action_valid)
+        per_sample = action_loss
+        loss_dict = {"action_loss": action_loss.mean().item()}
+        if self.config.predict_future_wrench_effective:
+            wrench_valid = ~batch[WRENCH_FUTURE_RESIDUAL_IS_PAD] if WRENCH_FUTURE_RESIDUAL_IS_PAD in batch else torch.ones_like(action_valid)
+            wrench_loss = _masked_mean(losses[..., STATE_DIM:STATE_DIM + self.config.wrench_dim], wrench_valid)
+            per_sample = per_sample + self.config.lambda_w * wrench_loss
+            loss_dict["wrench_loss"] = wrench_loss.mean().item()
+        if self.guidance is not None and self.guidance.alpha is not None:
+            loss_dict["bypass_alpha"] = self.guidance.alpha.item()
+        loss_dict["loss"] = per_sample.mean().item()
+        if reduction == "none":
+            return per_sample, loss_dict
+        return per_sample.mean(), loss_dict
+
+    # --- inference ---------------------------------------------------------------------------------------
+
+    def prefix_features(self, batch: dict[str, Tensor]):
+        """(P_t (B, N, d_vl), valid (B, N), KV cache) from one VLM prefix pass, as pi0.5's sampler runs it."""
+        images, img_masks = self._preprocess_images(batch)
+        tokens, masks = batch[OBS_LANGUAGE_TOKENS], batch[OBS_LANGUAGE_ATTENTION_MASK]
+        pwe = self.model.paligemma_with_expert
+        prefix_embs, prefix_pad, prefix_att = self.model.embed_prefix(images, img_masks, tokens, masks)
+        att_4d = prepare_attention_masks_4d(make_att_2d_masks(prefix_pad, prefix_att))
+        position_ids = torch.cumsum(prefix_pad, dim=1) - 1
+        pwe.paligemma.model.language_model.config._attn_implementation = "eager"  # noqa: SLF001 - as pi05 does
+        (prefix_out, _), past_key_values = pwe.forward(
+            attention_mask=att_4d, position_ids=position_ids, past_key_values=None,
+            inputs_embeds=[prefix_embs, None], use_cache=True,
+        )
+        return prefix_out, prefix_pad, past_key_values
+
+    @torch.no_grad()
+    def reference_query(self, batch: dict[str, Tensor], noise: Tensor | None = None, token_encoder=None,
+                        **rtc_kwargs) -> ReferenceQuery:
+        """One reference-model query: action chunk, future wrench and the features Stage II reuses.
+
+        ``batch`` is a preprocessed batch (after the policy preprocessor). ``noise`` (B, H, max_action_dim)
+        fixes the flow's starting point (same noise -> same output). ``token_encoder`` (a trained, frozen
+        ``VLATokenEncoder``) adds z_vla.
+        """
+        self.eval()
+        prefix, valid, past_key_values = self.prefix_features(batch)
+        guidance_v, z_tac = self._guidance_velocity(prefix, valid, batch)
+        bsize = prefix.shape[0]
+        if noise is None:
+            noise = self.model.sample_noise((bsize, self.config.chunk_size, self.config.max_action_dim), prefix.device)
+
+        def velocity(x_t, timestep):
+            v_t = self.model.denoise_step(prefix_pad_masks=valid, past_key_values=past_key_values, x_t=x_t,
+                                          timestep=timestep)
+            return v_t if guidance_v is None else v_t + guidance_v
+
+        x = euler_integrate(
+            velocity, noise, self.config.num_inference_steps, rtc_processor=self.rtc_processor,
+            rtc_enabled=self._rtc_enabled(), inference_delay=rtc_kwargs.get("inference_delay"),
+            prev_chunk_left_over=rtc_kwargs.get("prev_chunk_left_over"),
+            execution_horizon=rtc_kwargs.get("execution_horizon"),
+        )
+        state = batch[OBS_STATE].float()
+        actions, actions_abs = self.from_delta(x[..., :STATE_DIM], state)
+        residual_n = residual = future = None
+        if self.config.predict_future_wrench_effective:
+            self._check_stats("wrench")
+            residual_n = x[..., STATE_DIM:STATE_DIM + self.config.wrench_dim]
+            residual = residual_n * self.wrench_scale
+            current = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
+            future = current[:, None] + residual
+        mask = valid.unsqueeze(-1).to(prefix.dtype)
+        pooled = ((prefix * mask).sum(1) / mask.sum(1).clamp(min=1)).float()
+        z_vla = token_encoder.encode(prefix.float(), valid) if token_encoder is not None else None
+        return ReferenceQuery(
+            actions=actions, actions_absolute=actions_abs, wrench_residual=residual, wrench_future=future,
+            wrench_residual_normalised=residual_n, prefix_hidden=prefix.float(), prefix_valid=valid,
+            prefix_pooled=pooled, wrench_token=None if z_tac is None else z_tac.squeeze(1), z_vla=z_vla,
+        )
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
+        """(B, H, 7) absolute action chunk, normalised (the postprocessor returns rad / m)."""
+        return self.reference_query(batch, noise=noise, **kwargs).actions
+
+    @torch.no_grad()
+    def predict_future_wrench(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> dict[str, Tensor]:
+        """Predicted future wrench for the H steps: {"absolute": (B, H, 12), "residual": (B, H, 12)} in N / N·m.
+
+        Raises for variants that do not predict it (fusion=none/forcevla, predict_future_wrench=false).
+        """
+        if not self.config.predict_future_wrench_effective:
+            raise ValueError(f"fusion={self.config.fusion} predict_future_wrench={self.config.predict_future_wrench} "
+                             "does not predict future wrench")
+        query = self.reference_query(batch, noise=noise)
+        return {"absolute": query.wrench_future, "residual": query.wrench_residual}
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor]) -> Tensor:
+        self.observe_wrench(batch)
+        return super().select_action(batch)
+
+    def get_optim_params(self):
+        return self.parameters()
+
+    # --- loading --------------------------------------------------------------------------------------------
+
+    @classmethod
+    def from_pretrained(cls: builtins.type[T], pretrained_name_or_path: str | Path, *, strict: bool = True,
+                        **kwargs) -> T:
+        """LeRobot's generic loader, strict by default (our checkpoints hold exactly our keys)."""
+        return PreTrainedPolicy.from_pretrained.__func__(cls, pretrained_name_or_path, strict=strict, **kwargs)
+
+
+def _masked_mean(losses: Tensor, valid: Tensor) -> Tensor:
+    """Per-sample mean over the valid steps of (B, H, D) losses -> (B,)."""
+    weights = valid.to(losses.dtype).unsqueeze(-1).expand_as(losses)
+    return (losses * weights).sum(dim=(1, 2)) / weights.sum(dim=(1, 2)).clamp(min=1.0)

@@ -1,0 +1,142 @@
+"""The pi05-size backbone on the meta device (no weights, no download) and strict pi0.5 weight loading."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+
+from lerobot_torl.policies.torl_reference.backbone import (
+    BackboneKeyMismatch,
+    load_pretrained_backbone,
+    pi05_checkpoint_to_backbone_keys,
+)
+from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
+from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+
+CAMERAS = ("global", "fisheye", "wrist")
+# lerobot/pi05_base stores 812 tensors (3,616,757,520 parameters): LeRobot's PI05Policy state dict minus the
+# PaliGemma lm_head, which is tied to embed_tokens and deduplicated by safetensors.
+PI05_BASE_NUM_KEYS = 812
+PI05_BASE_NUM_PARAMS = 3_616_757_520
+
+
+def _features(cfg, image_size=224):
+    cfg.input_features = {f"observation.images.{c}": PolicyFeature(FeatureType.VISUAL, (3, image_size, image_size))
+                          for c in CAMERAS}
+    cfg.input_features["observation.state"] = PolicyFeature(FeatureType.STATE, (7,))
+    cfg.input_features["observation.wrench"] = PolicyFeature(FeatureType.STATE, (12,))
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+    return cfg
+
+
+def _pi05_checkpoint_layout() -> dict[str, tuple[int, ...]]:
+    """Key names and shapes of a pi0.5 checkpoint, from LeRobot's own PI05Policy built on the meta device."""
+    from lerobot.policies.pi05.configuration_pi05 import PI05Config
+    from lerobot.policies.pi05.modeling_pi05 import PI05Policy
+
+    cfg = PI05Config(device="cpu")
+    cfg.device = "meta"
+    cfg.input_features = {"observation.images.base_0_rgb": PolicyFeature(FeatureType.VISUAL, (3, 224, 224))}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (32,))}
+    with torch.device("meta"):
+        reference = PI05Policy(cfg)
+    layout = {k: tuple(v.shape) for k, v in reference.state_dict().items()}
+    layout.pop("model.paligemma_with_expert.paligemma.lm_head.weight")
+    return layout
+
+
+@pytest.fixture(scope="module")
+def pi05_meta_policy():
+    cfg = _features(TorlReferenceConfig(backbone="pi05", device="cpu"))
+    cfg.device = "meta"
+    with torch.device("meta"):
+        return TorlReferencePolicy(cfg)
+
+
+def test_pi05_size_shapes_on_meta_device(pi05_meta_policy):
+    policy = pi05_meta_policy
+    assert next(policy.parameters()).device.type == "meta"
+    assert policy.model.vlm_width == 2048 and policy.model.expert_width == 1024
+    pwe = policy.model.paligemma_with_expert
+    text = pwe.paligemma.config.text_config
+    assert (text.num_hidden_layers, text.intermediate_size, text.num_attention_heads, text.head_dim) == (18, 16384, 8, 256)
+    expert = pwe.gemma_expert.config
+    assert (expert.num_hidden_layers, expert.intermediate_size, expert.hidden_size) == (18, 4096, 1024)
+    assert pwe.paligemma.config.vision_config.hidden_size == 1152
+    assert tuple(policy.model.action_in_proj.weight.shape) == (1024, 32)
+    g = policy.guidance
+    assert g.encoder.net[0].in_features == 10 * 12 and g.encoder.net[-1].out_features == 2048
+    assert tuple(g.horizon.queries.shape) == (50, 2048) and g.horizon.out.out_features == 1024
+    assert len(g.moe.experts) == 4 and g.alpha.shape == ()
+    backbone_params = sum(p.numel() for p in policy.model.parameters())
+    wrench_params = sum(p.numel() for p in g.parameters())
+    # The wrench modules are small next to the 4.1 B-parameter module (3.6 B + the untied/unused LM heads).
+    assert wrench_params < 0.03 * backbone_params
+
+
+def test_pi05_key_mapping_matches_pi05_checkpoint_names(pi05_meta_policy):
+    layout = _pi05_checkpoint_layout()
+    assert len(layout) == PI05_BASE_NUM_KEYS
+    assert sum(int(torch.Size(s).numel()) for s in layout.values()) == PI05_BASE_NUM_PARAMS
+    mapped = pi05_checkpoint_to_backbone_keys({k: torch.empty(s, device="meta") for k, s in layout.items()})
+    ours = {k: tuple(v.shape) for k, v in pi05_meta_policy.model.state_dict().items()}
+    assert set(mapped) == set(ours)
+    assert {k: tuple(v.shape) for k, v in mapped.items()} == ours
+    # The whole policy = backbone under "model." + wrench modules + stats buffers; nothing else.
+    extra = {k for k in pi05_meta_policy.state_dict() if not k.startswith("model.")}
+    assert all(k.startswith("guidance.") or k.split("_")[0] in ("action", "state", "wrench") for k in extra)
+
+
+def test_openpi_style_names_are_mapped():
+    state = {"action_time_mlp_in.weight": torch.zeros(1), "state_proj.weight": torch.zeros(1),
+             "paligemma_with_expert.paligemma.lm_head.weight": torch.ones(1)}
+    mapped = pi05_checkpoint_to_backbone_keys(state)
+    assert set(mapped) == {"time_mlp_in.weight", "paligemma_with_expert.paligemma.lm_head.weight",
+                           "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"}
+
+
+def _small_policy(**kw):
+    cfg = _features(TorlReferenceConfig(backbone="small", tokenizer="torl_offline", device="cpu", chunk_size=10,
+                                        image_resolution=(32, 32), tokenizer_max_length=32, **kw), image_size=32)
+    return TorlReferencePolicy(cfg)
+
+
+def test_strict_backbone_loading_round_trips_and_fails_loudly(tmp_path):
+    from safetensors.torch import save_file
+
+    torch.manual_seed(0)
+    source = _small_policy()
+    # Save as a pi0.5 checkpoint would look: "model." prefix, LM head deduplicated.
+    state = {f"model.{k}": v.clone() for k, v in source.model.state_dict().items()
+             if k != "paligemma_with_expert.paligemma.lm_head.weight"}
+    good = tmp_path / "good"
+    good.mkdir()
+    save_file(state, str(good / "model.safetensors"))
+
+    torch.manual_seed(1)
+    target = _small_policy(pretrained_backbone=str(good))
+    for key, value in source.model.state_dict().items():
+        if "lm_head" not in key:
+            assert torch.equal(target.model.state_dict()[key], value), key
+    assert target.guidance.alpha.item() == 0.0  # wrench modules start fresh
+
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    broken = dict(state)
+    broken.pop("model.action_out_proj.weight")
+    broken["model.unexpected.weight"] = torch.zeros(1)
+    save_file(broken, str(bad / "model.safetensors"))
+    with pytest.raises(BackboneKeyMismatch, match=r"(?s)missing \(1\).*action_out_proj.weight.*unexpected \(1\).*unexpected.weight"):
+        load_pretrained_backbone(target.model, str(bad))
+
+    wide = tmp_path / "wide"
+    wide.mkdir()
+    reshaped = dict(state)
+    reshaped["model.action_in_proj.bias"] = torch.zeros(99)
+    save_file(reshaped, str(wide / "model.safetensors"))
+    with pytest.raises(BackboneKeyMismatch, match=r"(?s)wrong shape \(1\).*action_in_proj.bias"):
+        load_pretrained_backbone(target.model, str(wide))
+
+    with pytest.raises(FileNotFoundError, match="--policy.pretrained_backbone"):
+        load_pretrained_backbone(target.model, str(tmp_path / "nowhere"))

@@ -1,0 +1,343 @@
+"""torl_reference on the `small` backbone: the numerical contracts of method §3."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from policy_helpers import build_small, training_batch
+from torl_testing import expected_action, expected_state, expected_wrench
+
+from lerobot_torl.data import schema
+
+LENGTH = 30  # frames per episode of the shared synthetic dataset
+FPS = 20
+HISTORY_STEP_FRAMES = 4  # 0.2 s spacing at 20 fps
+
+
+def _episode_frame(index: int) -> tuple[int, int]:
+    return index // LENGTH, index % LENGTH
+
+
+def _wrench_std(meta) -> np.ndarray:
+    return np.maximum(np.asarray(meta.stats[schema.WRENCH]["std"], dtype=np.float64).reshape(-1), 1e-6)
+
+
+def _capture_windows(policy):
+    captured = []
+    original = policy.wrench_window
+
+    def recording(batch):
+        window = original(batch)
+        captured.append(window.detach().clone())
+        return window
+
+    policy.wrench_window = recording
+    return captured
+
+
+def test_history_reaching_forward_equals_hand_computed_centred_history(small_policy_bundle, synthetic_dataset):
+    policy, pre, _, meta = small_policy_bundle
+    indices = (0, 7, 29, 45)
+    batch = pre(training_batch(synthetic_dataset, policy, indices))
+    captured = _capture_windows(policy)
+    policy.train()
+    policy.forward(batch)
+    del policy.wrench_window
+    assert len(captured) == 1
+    std = _wrench_std(meta)
+    for row, index in enumerate(indices):
+        episode, frame = _episode_frame(index)
+        expected = np.stack([
+            (expected_wrench(episode, max(frame - HISTORY_STEP_FRAMES * (9 - j), 0)) - expected_wrench(episode, frame)) / std
+            for j in range(10)
+        ])
+        np.testing.assert_allclose(captured[0][row].numpy(), expected, rtol=1e-5, atol=1e-5)
+    # The newest sample is the current wrench itself, so its centred value is exactly zero.
+    assert torch.all(captured[0][:, -1] == 0)
+    # Frame 7: only t-0.2 s (frame 3) and t lie inside the episode; older samples are clamped and flagged.
+    assert torch.all(batch["observation.wrench_history_is_pad"][1, :8]) and not batch["observation.wrench_history_is_pad"][1, 8:].any()
+
+
+def test_future_wrench_targets_are_residuals_and_actions_are_deltas(small_policy_bundle, synthetic_dataset):
+    policy, pre, _, meta = small_policy_bundle
+    indices = (3, 25, 40)
+    batch = pre(training_batch(synthetic_dataset, policy, indices))
+    target = policy.joint_target(batch)
+    horizon = policy.config.chunk_size
+    assert target.shape == (3, horizon, policy.config.max_action_dim)
+    std = _wrench_std(meta)
+    for row, index in enumerate(indices):
+        episode, frame = _episode_frame(index)
+        residual = np.stack([(expected_wrench(episode, min(frame + k, LENGTH - 1)) - expected_wrench(episode, frame)) / std
+                             for k in range(horizon)])
+        np.testing.assert_allclose(target[row, :, 7:19].numpy(), residual, rtol=1e-5, atol=1e-5)
+        # dims 0..6: delta chunk a_{t+k} - s_t in action-scale units
+        delta = np.stack([expected_action(episode, min(frame + k, LENGTH - 1)) - expected_state(episode, frame)
+                          for k in range(horizon)])
+        np.testing.assert_allclose((target[row, :, :7] * policy.action_scale).numpy(), delta, rtol=1e-4, atol=1e-5)
+        assert torch.all(target[row, :, 19:] == 0)
+    # Past the episode end the residual steps are flagged as padding (and masked in the loss).
+    assert batch["wrench_future_residual_is_pad"][1].tolist() == [k > LENGTH - 1 - 25 for k in range(horizon)]
+
+
+def test_delta_round_trip_is_identity(small_policy_bundle, synthetic_dataset):
+    policy, pre, _, _ = small_policy_bundle
+    batch = pre(training_batch(synthetic_dataset, policy, (5, 33)))
+    delta = policy.to_delta(batch["action"], batch["observation.state"])
+    normalised, absolute = policy.from_delta(delta, batch["observation.state"])
+    torch.testing.assert_close(normalised, batch["action"], rtol=0, atol=1e-5)
+    assert not torch.allclose(delta, batch["action"], atol=1e-2)  # deltas are not the absolute chunk
+
+
+def _zero_wrench_output(policy):
+    with torch.no_grad():
+        policy.guidance.horizon.out.weight.zero_()
+        policy.guidance.horizon.out.bias.zero_()
+        policy.guidance.alpha.zero_()
+
+
+def test_alpha_zero_with_wrench_output_ignored_reduces_exactly_to_pi05_backbone(synthetic_dataset):
+    torch.manual_seed(1)
+    policy, pre, _, _ = build_small(synthetic_dataset)
+    batch = pre(training_batch(synthetic_dataset, policy, (2, 31)))
+    _zero_wrench_output(policy)
+    policy.eval()
+    x = policy.joint_target(batch)
+    noise = torch.randn_like(x)
+    time = torch.tensor([0.3, 0.8])
+    ours = policy.flow_losses(batch, x, noise, time)
+    images, img_masks = policy._preprocess_images(batch)
+    tokens, masks = batch["observation.language.tokens"], batch["observation.language.attention_mask"]
+    backbone = policy.model.forward(images, img_masks, tokens, masks, x, noise, time)  # LeRobot's PI05Pytorch.forward
+    assert torch.equal(ours, backbone)
+
+    sample_noise = torch.randn(2, policy.config.chunk_size, policy.config.max_action_dim)
+    query = policy.reference_query(batch, noise=sample_noise)
+    pi05_x = policy.model.sample_actions(images, img_masks, tokens, masks, noise=sample_noise)  # LeRobot's sampler
+    assert torch.equal(query.actions, policy.from_delta(pi05_x[..., :7], batch["observation.state"])[0])
+    assert torch.equal(query.wrench_residual_normalised, pi05_x[..., 7:19])
+
+    # The reduction is not vacuous: a non-zero bypass changes both the loss and the sample.
+    with torch.no_grad():
+        policy.guidance.alpha.fill_(0.5)
+    assert not torch.allclose(policy.flow_losses(batch, x, noise, time), backbone)
+    assert not torch.allclose(policy.reference_query(batch, noise=sample_noise).actions, query.actions)
+
+
+VARIANTS = {
+    "torl": dict(fusion="torl"),
+    "torl_no_history": dict(fusion="torl", use_history_token=False),
+    "torl_no_future_wrench": dict(fusion="torl", predict_future_wrench=False),
+    "torl_no_moe": dict(fusion="torl", use_moe=False),
+    "torl_no_bypass": dict(fusion="torl", use_bypass=False),
+    "ta_vla": dict(fusion="ta_vla"),
+    "forcevla": dict(fusion="forcevla"),
+    "none": dict(fusion="none"),
+}
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_variant_trains_with_every_parameter_used(variant, synthetic_dataset):
+    torch.manual_seed(0)
+    policy, pre, _, _ = build_small(synthetic_dataset, **VARIANTS[variant])
+    batch = pre(training_batch(synthetic_dataset, policy, (12, 50)))
+    policy.train()
+    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-3)
+    losses = []
+    for _ in range(2):
+        loss, info = policy.forward(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        unused = [n for n, p in policy.named_parameters() if p.requires_grad and p.grad is None]
+        assert not unused, f"{variant}: parameters without gradient (would break DDP): {unused}"
+        optimizer.step()
+        losses.append(loss.item())
+    assert all(np.isfinite(losses))
+    names = {n for n, _ in policy.named_parameters()}
+    cfg = policy.config
+    has = lambda part: any(part in n for n in names)  # noqa: E731
+    assert has("guidance.") == (variant != "none")
+    assert has("guidance.moe.router") == (variant in ("torl", "torl_no_history", "torl_no_future_wrench",
+                                                       "torl_no_bypass", "forcevla"))
+    assert has("guidance.alpha") == (variant in ("torl", "torl_no_history", "torl_no_future_wrench", "torl_no_moe"))
+    assert has("guidance.fusion.") == (variant not in ("ta_vla", "none"))
+    assert ("wrench_loss" in info) == (variant in ("torl", "torl_no_history", "torl_no_moe", "torl_no_bypass", "ta_vla"))
+    if variant != "none":
+        encoder_in = policy.guidance.encoder.net[0].in_features
+        assert encoder_in == (12 if variant in ("torl_no_history", "forcevla") else 10 * 12)
+    assert cfg.joint_dim == (19 if "wrench_loss" in info else 7)
+
+
+def test_forcevla_routing_is_sparse_top_k(synthetic_dataset):
+    policy, *_ = build_small(synthetic_dataset, fusion="forcevla", forcevla_top_k=1)
+    rho = policy.guidance.moe.routing(torch.randn(2, 5, policy.model.vlm_width))
+    assert torch.all((rho > 0).sum(-1) == 1)
+    torl, *_ = build_small(synthetic_dataset, fusion="torl")
+    rho = torl.guidance.moe.routing(torch.randn(2, 5, torl.model.vlm_width))
+    torch.testing.assert_close(rho.sum(-1), torch.ones(2, 5))
+    assert torch.all(rho > 0)
+
+
+def test_save_load_round_trip_gives_identical_actions(small_policy_bundle, synthetic_dataset, tmp_path):
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+
+    policy, pre, post, _ = small_policy_bundle
+    with torch.no_grad():
+        policy.guidance.alpha.fill_(0.25)  # make the bypass matter, so its weight must round-trip too
+    policy.save_pretrained(tmp_path)
+    pre.save_pretrained(tmp_path)
+    post.save_pretrained(tmp_path)
+    loaded = TorlReferencePolicy.from_pretrained(tmp_path)
+    pre2, post2 = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path))
+    raw = training_batch(synthetic_dataset, policy, (4, 44))
+    raw.pop("index")  # inference batches carry no dataset index
+    noise = torch.randn(2, policy.config.chunk_size, policy.config.max_action_dim)
+    for p in (policy, loaded):
+        p.reset()
+    a = post(policy.predict_action_chunk(pre(dict(raw)), noise=noise))
+    b = post2(loaded.predict_action_chunk(pre2(dict(raw)), noise=noise))
+    assert torch.equal(a, b)
+    assert loaded.guidance.alpha.item() == 0.25
+    torch.testing.assert_close(loaded.action_scale, policy.action_scale)
+
+
+def test_from_pretrained_is_strict_about_keys(small_policy_bundle, tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+
+    policy, *_ = small_policy_bundle
+    policy.save_pretrained(tmp_path)
+    state = load_file(str(tmp_path / "model.safetensors"))
+    state.pop("guidance.alpha")
+    save_file(state, str(tmp_path / "model.safetensors"))
+    with pytest.raises(RuntimeError, match="guidance.alpha"):
+        TorlReferencePolicy.from_pretrained(tmp_path)
+
+
+def test_deployment_history_buffer_matches_training_history(small_policy_bundle, synthetic_dataset):
+    """select_action (no dataset index) builds the history from its rolling buffer exactly as training does."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    policy, pre, _, _ = small_policy_bundle
+    dataset = LeRobotDataset("local/synthetic", root=synthetic_dataset)
+    policy.reset()
+    captured = _capture_windows(policy)
+    query_frames = []
+    for frame in range(21):  # n_action_steps=5 -> chunks are predicted at frames 0, 5, 10, 15, 20
+        item = dict(dataset[LENGTH + frame])  # episode 1
+        item.pop("index")
+        for key in ("action", "next.reward", "next.done"):
+            item.pop(key, None)
+        before = len(captured)
+        policy.select_action(pre(item))
+        if len(captured) > before:
+            query_frames.append(frame)
+    del policy.wrench_window
+    assert query_frames == [0, 5, 10, 15, 20]
+    train = pre(training_batch(synthetic_dataset, policy, (LENGTH + 20, LENGTH + 10)))
+    torch.testing.assert_close(captured[-1][0], train["observation.wrench_history"][0], rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(captured[2][0], train["observation.wrench_history"][1], rtol=1e-4, atol=1e-4)
+    policy.reset()
+    assert len(policy._wrench_buffer) == 0
+
+
+def test_predict_future_wrench_absolute_is_current_plus_residual(small_policy_bundle, synthetic_dataset):
+    policy, pre, _, meta = small_policy_bundle
+    raw = training_batch(synthetic_dataset, policy, (6, 36))
+    raw.pop("index")
+    batch = pre(raw)
+    noise = torch.randn(2, policy.config.chunk_size, policy.config.max_action_dim)
+    out = policy.predict_future_wrench(batch, noise=noise)
+    current = torch.stack([torch.from_numpy(expected_wrench(*_episode_frame(i))) for i in (6, 36)])
+    torch.testing.assert_close(out["absolute"] - out["residual"], current[:, None].expand_as(out["absolute"]),
+                               rtol=1e-4, atol=1e-3)
+    query = policy.reference_query(batch, noise=noise)
+    assert torch.equal(query.wrench_future, out["absolute"])
+    assert query.prefix_pooled.shape == (2, policy.model.vlm_width)
+    assert query.wrench_token.shape == (2, policy.model.vlm_width)
+    assert query.z_vla is None
+
+
+def test_bad_config_names_the_flag():
+    from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
+
+    with pytest.raises(ValueError, match="--policy.fusion='late'"):
+        TorlReferenceConfig(fusion="late")
+    with pytest.raises(ValueError, match="--policy.backbone"):
+        TorlReferenceConfig(backbone="tiny")
+    with pytest.raises(ValueError, match="--policy.use_relative_actions"):
+        TorlReferenceConfig(use_relative_actions=True)
+    with pytest.raises(ValueError, match="--policy.tokenizer"):
+        TorlReferenceConfig(tokenizer="gpt2")
+
+
+def test_validate_features_keeps_only_policy_inputs(synthetic_dataset):
+    from lerobot.configs import FeatureType
+
+    policy, *_ = build_small(synthetic_dataset)
+    features = policy.config.input_features
+    assert set(features) == {"observation.images.global", "observation.images.fisheye", "observation.images.wrist",
+                             "observation.state", "observation.wrench"}
+    assert features["observation.wrench"].type is FeatureType.ENV  # normalised MEAN_STD, state stays QUANTILES
+    baseline, *_ = build_small(synthetic_dataset, fusion="none")
+    assert "observation.wrench" not in baseline.config.input_features
+
+
+def test_missing_stats_is_a_clear_error(synthetic_dataset):
+    from lerobot.configs import FeatureType, PolicyFeature
+
+    from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
+    from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+    from policy_helpers import SMALL
+
+    cfg = TorlReferenceConfig(**SMALL, fusion="none")
+    cfg.input_features = {"observation.images.wrist": PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
+                          "observation.state": PolicyFeature(FeatureType.STATE, (7,))}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+    policy = TorlReferencePolicy(cfg)
+    with pytest.raises(RuntimeError, match="no dataset statistics"):
+        policy.to_delta(torch.zeros(1, 10, 7), torch.zeros(1, 7))
+
+
+def test_bf16_backbone_trains_and_samples(synthetic_dataset):
+    """--policy.dtype=bfloat16 (the GPU setting): pi0.5 keeps vision/norms fp32, the wrench modules stay fp32."""
+    torch.manual_seed(0)
+    policy, pre, _, _ = build_small(synthetic_dataset, dtype="bfloat16")
+    layer_dtypes = {p.dtype for n, p in policy.model.named_parameters() if "language_model.layers.0.mlp" in n}
+    assert layer_dtypes == {torch.bfloat16}
+    assert {p.dtype for p in policy.guidance.parameters()} == {torch.float32}
+    batch = pre(training_batch(synthetic_dataset, policy, (3, 50)))
+    policy.train()
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # what accelerate's bf16 mixed precision does
+        loss, _ = policy.forward(batch)
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert not [n for n, p in policy.named_parameters() if p.requires_grad and p.grad is None]
+    raw = training_batch(synthetic_dataset, policy, (3, 50))
+    raw.pop("index")
+    actions = policy.predict_action_chunk(pre(raw))
+    assert actions.dtype == torch.float32 and torch.isfinite(actions).all()
+
+
+def test_missing_paligemma_tokenizer_is_an_error_not_a_fallback(monkeypatch):
+    from lerobot_torl.policies.torl_reference.processor_torl_reference import TorlTokenizerProcessorStep
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    with pytest.raises(RuntimeError, match="--policy.tokenizer=torl_offline"):
+        TorlTokenizerProcessorStep(tokenizer_name="google/paligemma-3b-pt-224", max_length=16)
+    step = TorlTokenizerProcessorStep(tokenizer_name="torl_offline", max_length=16)
+    assert step.get_config()["tokenizer_name"] == "torl_offline"  # symbolic name saved, not an install path
+    ids = step.input_tokenizer("Task: flip the latch, State: 12 255;\nAction: ")["input_ids"]
+    assert 0 < len(ids) <= 16
+
+
+def test_shipped_offline_tokenizer_is_reproducible(tmp_path):
+    from lerobot_torl.policies.torl_reference.backbone import OFFLINE_TOKENIZER_DIR
+    from lerobot_torl.policies.torl_reference.offline_tokenizer.build import build
+
+    build(tmp_path)
+    assert (tmp_path / "tokenizer.json").read_text() == (OFFLINE_TOKENIZER_DIR / "tokenizer.json").read_text()
