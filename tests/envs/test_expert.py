@@ -1,0 +1,73 @@
+"""The scripted expert succeeds on >= 90% of seeds per task; the supervisor rescues a stalled policy."""
+
+import numpy as np
+import pytest
+
+from lerobot_torl.envs.cli import run_episode
+from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
+from lerobot_torl.envs.supervisor import ScriptedSupervisor, SupervisorConfig
+
+SEEDS = range(10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["coffee_cup", "latch", "egg", "full_task"])
+def test_imperfect_expert_success_rate(make_env, task):
+    env = make_env(task)  # randomised physics and start poses, sensor realism on
+    expert = ScriptedExpert(task, Imperfection())
+    outcomes = [run_episode(env, expert, seed) for seed in SEEDS]
+    successes = sum(o["is_success"] for o in outcomes)
+    failures = [o["failure"] for o in outcomes if not o["is_success"]]
+    assert successes >= 0.9 * len(SEEDS), f"{task}: {successes}/{len(SEEDS)} (failures: {failures})"
+
+
+def test_imperfection_is_seeded_and_changes_the_demonstration(make_env):
+    env = make_env("latch", randomize=False)
+
+    def actions(imperfection, expert_seed, steps=80):
+        expert = ScriptedExpert("latch", imperfection)
+        obs, _ = env.reset(seed=0)
+        expert.reset(expert_seed)
+        trace = []
+        for _ in range(steps):
+            trace.append(expert.act(obs))
+            obs, *_ = env.step(trace[-1])
+        return np.array(trace)
+
+    clean_a, clean_b = actions(Imperfection.none(), 0), actions(Imperfection.none(), 1)
+    np.testing.assert_array_equal(clean_a, clean_b)  # the clean expert has no randomness
+    noisy_a, noisy_a_again, noisy_b = (actions(Imperfection(), 0), actions(Imperfection(), 0),
+                                       actions(Imperfection(), 1))
+    np.testing.assert_array_equal(noisy_a, noisy_a_again)  # reproducible per seed
+    assert np.abs(noisy_a - noisy_b).max() > 1e-3  # different seeds, different demonstrations
+    assert np.abs(noisy_a - clean_a).max() > 1e-3
+
+
+def test_supervisor_takes_over_a_stalled_policy_and_hands_back(make_env):
+    env = make_env("full_task")
+    config = SupervisorConfig(stall_steps=30, reaction_delay=(2, 4))
+    supervisor = ScriptedSupervisor("full_task", config, seed=0)
+    obs, info = env.reset(seed=2)
+    supervisor.reset(seed=2)
+    sources = []
+    for _ in range(1200):
+        frozen_policy = obs["agent_pos"].copy()  # a policy that never moves
+        action, human = supervisor.act(obs, info, frozen_policy)
+        sources.append(human)
+        obs, _, terminated, _, info = env.step(action)
+        if terminated:
+            break
+    assert info["is_success"], info
+    assert supervisor.interventions >= 3  # once per subtask: the policy never does anything itself
+    assert sources[0] is False and any(sources)  # policy first, then the scripted human
+    assert not all(sources[sources.index(True):])  # ... and control was handed back at least once
+
+
+def test_supervisor_reacts_to_force_near_the_egg_limit():
+    supervisor = ScriptedSupervisor("egg", seed=0)
+    wrench = np.zeros(12)
+    wrench[[2, 8]] = 8.0  # above the 7 N egg alarm, below the ~12 N break force
+    obs = {"agent_pos": np.zeros(7), "wrench": wrench, "environment_state": np.zeros(31)}
+    assert supervisor.check(obs, {"subtask": "egg", "stage": 3}, np.zeros(7)) == "force"
+    wrench[[2, 8]] = 3.0
+    assert supervisor.check(obs, {"subtask": "egg", "stage": 3}, np.zeros(7)) is None
