@@ -1,0 +1,80 @@
+"""``torl-eval``: the paper's evaluation protocol, its tables, and the latency benchmark.
+
+  torl-eval protocol --policy.path=CKPT --env.type=torl_latchbox [--method NAME] [--tasks T ...] [--trials N] [--out DIR]
+  torl-eval table RUN.json [RUN.json ...] [--out TABLE.md]
+  torl-eval latency --policy.path=CKPT [--estimator PATH --refiner PATH]
+
+``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
+task by default, no interventions, no updates) and writes ``<out>/<method>.json``; ``table`` renders
+several runs in the paper's layout next to the paper's real-robot numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from lerobot_torl.eval.protocol import TASKS, load_split, main_table, results_to_json, run_protocol, write_json, failure_table
+
+
+def _protocol(args) -> int:
+    from lerobot_torl.eval.actors import LeRobotPolicyActor
+
+    if args.env_type != "torl_latchbox":
+        print(f"error: --env.type={args.env_type}: the protocol runs on the sim twin (torl_latchbox)", file=sys.stderr)
+        return 2
+    split = load_split(args.split, trials=args.trials)
+    tasks = tuple(args.tasks or ([args.env_task] if args.env_task else TASKS))
+    method = args.method or Path(args.policy_path).resolve().parent.parent.name
+    env_kwargs = {"image_size": tuple(args.image_size)} if args.image_size else {}
+    results = run_protocol(lambda task: LeRobotPolicyActor(args.policy_path, task, device=args.device, name=method),
+                           tasks, split, env_kwargs=env_kwargs)
+    payload = results_to_json(method, results, split)
+    out = write_json(payload, Path(args.out) / f"{method.replace('/', '_')}.json")
+    print(main_table([payload]))
+    print()
+    print(failure_table([payload]))
+    print(f"\nwrote {out}")
+    return 0
+
+
+def _table(args) -> int:
+    runs = [json.loads(Path(p).read_text()) for p in args.runs]
+    text = main_table(runs) + "\n\n" + failure_table(runs) + "\n"
+    if args.out:
+        Path(args.out).write_text(text)
+    print(text)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="torl-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("protocol", help="score a policy on the held-out split (N trials per task)")
+    p.add_argument("--policy.path", dest="policy_path", required=True, help="LeRobot checkpoint (…/checkpoints/N/pretrained_model)")
+    p.add_argument("--env.type", dest="env_type", default="torl_latchbox")
+    p.add_argument("--env.task", dest="env_task", choices=TASKS, default=None, help="score one task only")
+    p.add_argument("--tasks", nargs="+", choices=TASKS, default=None, help="tasks to score (default: all four)")
+    p.add_argument("--trials", type=int, default=None, help="trials per task (default: configs/eval_protocol.yaml, 30)")
+    p.add_argument("--split", default=None, help="scoring split YAML (default: the shipped configs/eval_protocol.yaml)")
+    p.add_argument("--method", default=None, help="row name in the tables (default: the run folder name)")
+    p.add_argument("--image-size", nargs=2, type=int, default=None, metavar=("H", "W"), help="camera size the policy was trained on")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", default="outputs/eval", help="folder for <method>.json")
+    p.set_defaults(func=_protocol)
+    p = sub.add_parser("table", help="render protocol runs in the paper's layout")
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--out", default=None)
+    p.set_defaults(func=_table)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
