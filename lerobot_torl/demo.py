@@ -46,8 +46,8 @@ class Preset:
 
 PRESETS = {
     "default": Preset("default", episodes_per_task=12, image_size=(48, 64), train_steps=3000, batch_size=8,
-                      token_encoder_steps=400, stage_epochs=30, online_warmup_chunks=300, online_warmup_updates=2000,
-                      online_total_chunks=900, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
+                      token_encoder_steps=400, stage_epochs=30, online_warmup_chunks=150, online_warmup_updates=1000,
+                      online_total_chunks=400, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
     "quick": Preset("quick", episodes_per_task=1, image_size=(32, 40), train_steps=6, batch_size=2,
                     token_encoder_steps=4, stage_epochs=2, online_warmup_chunks=4, online_warmup_updates=8,
                     online_total_chunks=8, online_variants=("torl",), trials=1, policy_chunk=20),
@@ -102,18 +102,24 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
         online_runs[variant] = out / "online" / variant
         pipeline.add(f"online refinement latch ({variant})", [python_cli(
             "torl-online", "--env.type=torl_latchbox", "--env.task=latch", f"--env.reference_path={reference}",
-            f"--env.token_encoder_path={out / 'token_encoder'}", "--env.z_vla_dim=64", "--stage=latch_lock",
+            f"--env.token_encoder_path={out / 'token_encoder'}", f"--env.image_height={h}", f"--env.image_width={w}",
+            "--stage=latch_lock",
             f"--variant={variant}", f"--output_dir={online_runs[variant]}",
             f"--schedule.warmup_chunks={preset.online_warmup_chunks}",
             f"--schedule.warmup_updates={preset.online_warmup_updates}",
             f"--schedule.total_chunks={preset.online_total_chunks}", "--eval_episodes=0", "--wait_for_learner=true",
         )], estimate_s=60 + preset.online_total_chunks * 0.6 + preset.online_warmup_updates * 0.02)
+    deployed = out / "torl_policy"
+    pipeline.add("assemble the deployable torl policy", [python_cli(
+        "torl-deploy", "--reference", reference, "--token-encoder", out / "token_encoder",
+        "--estimator", out / "stage_estimator", "--refiner", f"latch_lock={online_runs[preset.online_variants[0]]}",
+        "--out", deployed)], estimate_s=10)
     protocol = []
-    for fusion, path in (("none", baseline), ("torl", reference)):
+    for method, path, tasks in (("none", baseline, SUBTASKS), ("torl", reference, SUBTASKS), ("refined", deployed, ("latch",))):
         protocol.append(python_cli(
-            "torl-eval", "protocol", f"--policy.path={path}", "--env.type=torl_latchbox", "--tasks", *SUBTASKS,
-            "--trials", preset.trials, "--image-size", h, w, "--method", METHOD_NAMES[fusion], "--out", evals))
-    pipeline.add("protocol on held-out seeds", protocol, estimate_s=preset.trials * 3 * 2 * 8)
+            "torl-eval", "protocol", f"--policy.path={path}", "--env.type=torl_latchbox", "--tasks", *tasks,
+            "--trials", preset.trials, "--image-size", h, w, "--method", METHOD_NAMES[method], "--out", evals))
+    pipeline.add("protocol on held-out seeds", protocol, estimate_s=preset.trials * 7 * 8)
     pipeline.add("report", [[sys.executable, "-m", "lerobot_torl.demo", "report", "--out", str(out),
                              "--preset", preset.name]], estimate_s=20)
     return pipeline

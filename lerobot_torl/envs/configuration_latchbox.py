@@ -15,11 +15,9 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_torl.data import schema
+from lerobot_torl.envs.ids import EPISODE_STEPS, TASK_IDS, gym_id
 
 ENV_TYPE = "torl_latchbox"
-_TASK_IDS = {"coffee_cup": "LatchBox-CoffeeCup-v0", "latch": "LatchBox-Latch-v0", "egg": "LatchBox-Egg-v0",
-             "full_task": "LatchBox-FullTask-v0"}
-_EPISODE_STEPS = {"coffee_cup": 400, "latch": 400, "egg": 400, "full_task": 1200}
 _ENV_STATE_DIM = 31  # len(lerobot_torl.envs.latchbox_env.ENV_STATE_NAMES); kept literal to stay import-light
 
 
@@ -41,8 +39,8 @@ class TorlLatchBoxEnv(EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.task not in _TASK_IDS:
-            raise ValueError(f"--env.task={self.task!r} is not a latch-box task; expected one of {list(_TASK_IDS)}")
+        if self.task not in TASK_IDS:
+            raise ValueError(f"--env.task={self.task!r} is not a latch-box task; expected one of {list(TASK_IDS)}")
         if self.fps != schema.FPS:
             raise ValueError(f"--env.fps must be {schema.FPS} (the twin's control rate), got {self.fps}")
         if self.episode_length is not None and self.episode_length < 1:
@@ -70,7 +68,7 @@ class TorlLatchBoxEnv(EnvConfig):
 
     @property
     def gym_id(self) -> str:
-        return f"lerobot_torl/{_TASK_IDS[self.task]}"
+        return gym_id(self.task)
 
     @property
     def gym_kwargs(self) -> dict:
@@ -81,5 +79,5 @@ class TorlLatchBoxEnv(EnvConfig):
             "sensor_realism": self.sensor_realism,
             "randomize": self.randomize,
             "render_mode": "rgb_array",
-            "max_episode_steps": self.episode_length or _EPISODE_STEPS[self.task],
+            "max_episode_steps": self.episode_length or EPISODE_STEPS[self.task],
         }

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from lerobot_torl.data import schema
+from lerobot_torl.envs.ids import EPISODE_STEPS  # noqa: F401 - re-exported for callers
 from lerobot_torl.envs.ik import PiperKinematics, grasp_rotation
 from lerobot_torl.envs.model import CAMERAS, GRIPPER_MAX_OPENING, SceneLayout, arm_joint_limits
 from lerobot_torl.envs.physics import LatchBoxPhysics
@@ -24,7 +25,6 @@ from lerobot_torl.envs.sensing import SensorRealism
 from lerobot_torl.envs.tasks import TASKS, LatchBoxTask, Randomization
 
 OBS_TYPES = ("pixels_agent_pos", "agent_pos")
-EPISODE_STEPS = {"coffee_cup": 400, "latch": 400, "egg": 400, "full_task": 1200}  # 20 s / 60 s at 20 Hz
 ENV_STATE_NAMES = (
     "cup.x", "cup.y", "cup.z", "cup.qw", "cup.qx", "cup.qy", "cup.qz",
     "cup_holder.x", "cup_holder.y", "cup_holder.z",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -32,7 +33,7 @@ def _protocol(args) -> int:
     results = run_protocol(lambda task: LeRobotPolicyActor(args.policy_path, task, device=args.device, name=method),
                            tasks, split, env_kwargs=env_kwargs)
     payload = results_to_json(method, results, split)
-    out = write_json(payload, Path(args.out) / f"{method.replace('/', '_')}.json")
+    out = write_json(payload, Path(args.out) / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', method).strip('_')}.json")
     print(main_table([payload]))
     print()
     print(failure_table([payload]))

@@ -1,0 +1,107 @@
+"""Stage II speed on this machine: learner updates/s (batch 256, Latch-size networks) and per-query
+latency of the stage estimator and the actor (batch 1, mean of 30 warm calls after 5 warmup calls, as
+the paper's Table 10), each reported as the median over several repeats.
+
+    .venv/bin/python benchmarks/bench_rl.py [--repeats 5] [--updates 20] [--threads 0] [--device cpu]
+
+Targets (issue 5): >= 50 updates/s (UTD 5 at 2 chunks/s with headroom); estimator + actor <= 3 ms/query.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from lerobot_torl.rl.config import ContextDims, EstimatorConfig, LearnerConfig, load_refiner_config
+from lerobot_torl.rl.estimator import StageEstimator
+from lerobot_torl.rl.learner import Learner, policy_chunk
+from lerobot_torl.rl.synthetic import synthetic_replay
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--updates", type=int, default=20, help="learner steps per timed repeat")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--variant", default="torl")
+    p.add_argument("--z_vla", type=int, default=2048)
+    args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    dims = ContextDims(z_vla=args.z_vla)
+    refiner = load_refiner_config("latch_lock", variant=args.variant, dims=dims)
+    learner = Learner(refiner, LearnerConfig(batch_size=256), device=args.device)
+    replay = synthetic_replay(dims, episodes=100, seed=0)
+    learner.normalizer.fit({k: replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")})
+    rng = np.random.default_rng(0)
+    batches = [replay.sample(256, rng) for _ in range(args.updates)]
+    for b in batches[:3]:
+        learner.step(b)
+
+    def sync():
+        if args.device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    rates = []
+    for _ in range(args.repeats):
+        sync()
+        t0 = time.perf_counter()
+        for b in batches:
+            learner.step(b)
+        sync()
+        rates.append(len(batches) / (time.perf_counter() - t0))
+
+    n_actor = sum(p.numel() for p in learner.actor.parameters())
+    n_critic = sum(p.numel() for p in learner.critics.parameters())
+    estimator = StageEstimator(EstimatorConfig(dims=dims)).to(args.device).eval()
+    w = estimator.cfg.window
+    est_inputs = (
+        torch.randn(1, w, dims.proprio, device=args.device),
+        torch.randn(1, w, dims.wrench * (1 + dims.history), device=args.device),
+        torch.randn(1, w, dims.z_vla, device=args.device),
+        torch.zeros(1, w, dtype=torch.bool, device=args.device),
+    )
+    query = replay.rows(np.array([0]))
+    ctx = {k: torch.as_tensor(query[k], dtype=torch.float32, device=args.device) for k in ("z_vla", "proprio", "wrench", "wrench_history", "a_ref", "w_ref")}
+
+    def latency(fn) -> float:
+        runs = []
+        for _ in range(args.repeats):
+            with torch.no_grad():
+                for _ in range(5):
+                    fn()
+                sync()
+                t0 = time.perf_counter()
+                for _ in range(30):
+                    fn()
+                sync()
+            runs.append((time.perf_counter() - t0) / 30 * 1e3)
+        return statistics.median(runs)
+
+    est_ms = latency(lambda: estimator.predict(*est_inputs))
+    actor_ms = latency(lambda: policy_chunk(learner.actor, learner.normalizer, ctx))
+    both_ms = latency(lambda: (estimator.predict(*est_inputs), policy_chunk(learner.actor, learner.normalizer, ctx)))
+    result = {
+        "device": args.device,
+        "torch_threads": torch.get_num_threads(),
+        "variant": args.variant,
+        "z_vla": args.z_vla,
+        "actor_params": n_actor,
+        "critic_params": n_critic,
+        "learner_updates_per_s_median": round(statistics.median(rates), 1),
+        "learner_updates_per_s_runs": [round(r, 1) for r in rates],
+        "estimator_ms_per_query": round(est_ms, 3),
+        "actor_ms_per_query": round(actor_ms, 3),
+        "estimator_plus_actor_ms_per_query": round(both_ms, 3),
+    }
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,53 @@
+"""Config of the deployable ``torl`` policy. Light on purpose (LeRobot imports it at plugin discovery).
+
+The checkpoint *references* its parts by path (the frozen reference can be several GB): a
+``torl_reference`` checkpoint, its token encoder, an optional stage estimator and one refiner checkpoint
+per refined stage. Without an estimator every chunk takes ``fixed_route`` (a refined stage or ``base``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import PreTrainedConfig
+from lerobot.optim.optimizers import AdamWConfig
+
+
+@PreTrainedConfig.register_subclass("torl")
+@dataclass
+class TorlConfig(PreTrainedConfig):
+    reference_path: str = ""  # torl_reference checkpoint directory (policy + processors)
+    token_encoder_path: str | None = None  # frozen z_vla token encoder (required when a refiner or estimator uses z_vla)
+    estimator_path: str | None = None  # stage estimator directory (torl-stage train); None -> fixed_route
+    refiners: dict[str, str] = field(default_factory=dict)  # stage -> refiner checkpoint directory (torl-online)
+    fixed_route: str = "base"  # route of every chunk when there is no estimator
+    task_description: str = ""  # language instruction given to the reference when the batch carries none
+    chunk_steps: int = 10  # K executed steps per reference query [paper]
+    device: str | None = "cpu"
+    push_to_hub: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.fixed_route != "base" and self.fixed_route not in self.refiners:
+            raise ValueError(f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}")
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(lr=0.0)
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    def validate_features(self) -> None:
+        pass

@@ -1,0 +1,146 @@
+"""``TorlPolicy``: frozen reference -> stage estimator -> route gate -> refiner or base, K-step receding horizon.
+
+Every K steps (per batch row) it runs one reference query (A_ref, W_ref, z_vla from a single VLA forward),
+routes it (estimator + gate, or ``fixed_route``), and queues either the refiner's chunk or A_ref; the
+other steps pop the queue. The wrench history the refiners and the estimator need is kept from the
+per-step ``observation.wrench`` it sees.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import OBS_STATE
+
+from lerobot_torl.data.schema import WRENCH
+from lerobot_torl.rl.config import ContextDims
+from lerobot_torl.rl.context import stack_queries
+from lerobot_torl.rl.gate import BASE_ROUTE, RouteGate, default_route_map
+from lerobot_torl.rl.learner import load_actor, policy_chunk
+from lerobot_torl.rl.sim_adapter import TorlReferenceSide, WrenchHistory
+
+from .configuration_torl import TorlConfig
+
+
+class _Row:
+    """Per-environment state: wrench history, action queue, router, last route."""
+
+    def __init__(self, dims: ContextDims, router):
+        self.history = WrenchHistory(dims)
+        self.queue: deque[np.ndarray] = deque()
+        self.router = router
+        self.route = BASE_ROUTE
+        self.started = False
+
+
+class TorlPolicy(PreTrainedPolicy):
+    config_class = TorlConfig
+    name = "torl"
+
+    def __init__(self, config: TorlConfig, **kwargs) -> None:
+        super().__init__(config)
+        self.config = config
+        # The parts are referenced by path, not copied; this buffer is all the policy's own checkpoint holds.
+        self.register_buffer("queries", torch.zeros((), dtype=torch.int64))
+        self.refiners = {stage: load_actor(path) for stage, path in config.refiners.items()}
+        widths = {cfg.dims.z_vla for _, _, cfg in self.refiners.values()}
+        self.estimator = None
+        if config.estimator_path:
+            from lerobot_torl.rl.estimator import load_estimator
+
+            self.estimator = load_estimator(config.estimator_path)
+            if self.estimator.cfg.use_vla_token:
+                widths.add(self.estimator.cfg.dims.z_vla)
+        if len(widths) > 1:
+            raise ValueError(f"refiners/estimator disagree on the z_vla width: {sorted(widths)}")
+        self.dims = ContextDims(z_vla=widths.pop() if widths else ContextDims().z_vla, chunk=config.chunk_steps)
+        self.reference = TorlReferenceSide(config.reference_path, self.dims, config.task_description, config.token_encoder_path) if config.reference_path else None
+        self.route_counts: dict[str, int] = {}
+        self._rows: list[_Row] = []
+
+    def _router(self):
+        if self.estimator is None:
+            return None
+        from lerobot_torl.rl.estimator import OnlineStageRouter
+
+        gate = RouteGate(default_route_map(self.estimator.cfg.stage_labels, tuple(self.refiners)), self.estimator.cfg.confidence_threshold, self.estimator.cfg.consecutive_chunks)
+        return OnlineStageRouter(self.estimator, gate)
+
+    def get_optim_params(self) -> list:
+        return []
+
+    def reset(self) -> None:
+        self._rows = []
+        if self.reference is not None:
+            self.reference.reset()
+
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean"):
+        raise NotImplementedError("torl is a deployment policy; train its parts with lerobot-train / torl-stage / torl-online")
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        return self.select_action(batch).unsqueeze(1)
+
+    def _plan(self, row: _Row, raw: dict) -> np.ndarray:
+        query = self.reference.query_lerobot(raw, row.history.array()).validated(self.dims)
+        self.queries += 1
+        route = self.config.fixed_route
+        if row.router is not None:
+            z = query.z_vla if self.estimator.cfg.use_vla_token else None
+            route, _, _ = row.router.route(query.proprio, query.wrench, query.wrench_history, z)
+        row.route = route
+        self.route_counts[route] = self.route_counts.get(route, 0) + 1
+        if route == BASE_ROUTE or route not in self.refiners:
+            return query.a_ref
+        actor, normalizer, _ = self.refiners[route]
+        return policy_chunk(actor, normalizer, stack_queries([query]))[0].numpy()
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        if self.reference is None:
+            raise ValueError("torl policy has no --policy.reference_path")
+        for key in (OBS_STATE, WRENCH):
+            if key not in batch:
+                raise KeyError(f"torl needs '{key}' in the observation (got {sorted(batch)})")
+        state, wrench = batch[OBS_STATE], batch[WRENCH]
+        batch_size = state.shape[0]
+        while len(self._rows) < batch_size:
+            self._rows.append(_Row(self.dims, self._router()))
+        tasks = batch.get("task")
+        actions = []
+        for b, row in enumerate(self._rows[:batch_size]):
+            w = wrench[b].detach().cpu().numpy()
+            if not row.started:
+                row.history.reset(w)
+                row.started = True
+            else:
+                row.history.push(w)
+            if not row.queue:
+                raw = {k: v[b : b + 1] for k, v in batch.items() if isinstance(v, Tensor) and k.startswith("observation.")}
+                if isinstance(tasks, (list, tuple)) and tasks and tasks[b]:
+                    raw["task"] = [tasks[b]]
+                row.queue.extend(self._plan(row, raw))
+            actions.append(row.queue.popleft())
+        return torch.as_tensor(np.stack(actions), dtype=torch.float32, device=state.device)
+
+
+def save_torl_policy(directory: str | Path, config: TorlConfig) -> Path:
+    """Write a ``torl`` checkpoint (config referencing the parts, identity processors) for ``--policy.path``."""
+    from .processor_torl import make_torl_pre_post_processors
+
+    directory = Path(directory)
+    policy = TorlPolicy(config)
+    policy.save_pretrained(directory)
+    preprocessor, postprocessor = make_torl_pre_post_processors(config)
+    preprocessor.save_pretrained(directory)
+    postprocessor.save_pretrained(directory)
+    return directory
+
+
+__all__ = ["TorlPolicy", "save_torl_policy"]

@@ -1,0 +1,53 @@
+"""The two sides the online loop talks to, as small protocols, so sim, robot and tests plug in the same way.
+
+* ``ChunkEnv`` — the robot or sim side. It executes one K-step chunk at 20 Hz and owns the human: during
+  execution the supervisor (scripted in the sim, a teleoperator on the robot) may take over; the outcome
+  reports, per executed step, the command actually sent and who sent it.
+* ``ReferenceSide`` — the frozen reference. One ``query`` per chunk gives a ``ReferenceQuery``
+  (z_vla, q_t, A_ref, W_ref, w_t, wrench history) for the env's latest observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from lerobot_torl.rl.context import ReferenceQuery
+
+
+@dataclass
+class ChunkOutcome:
+    executed: np.ndarray  # (n, 7) absolute commands actually sent (n <= K: the window may end early)
+    is_human: np.ndarray  # (n,) 1.0 where the supervisor/teleoperator had control
+    rewards: np.ndarray  # (n,) sparse stage reward
+    terminated: bool  # stage success or failure ended the window
+    truncated: bool  # time limit ended the window
+    success: bool
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def terminated_steps(self) -> np.ndarray:
+        flags = np.zeros(len(self.is_human), dtype=bool)
+        if self.terminated:
+            flags[-1] = True
+        return flags
+
+
+class ChunkEnv(Protocol):
+    stage: str  # the refined stage this env's episodes cover (e.g. "latch_lock")
+
+    def reset(self, seed: int | None = None) -> Any:
+        """Start an episode at the beginning of the stage window; returns the first observation."""
+
+    def execute(self, chunk: np.ndarray, *, allow_intervention: bool = True) -> tuple[Any, ChunkOutcome]:
+        """Run one (K, 7) absolute chunk; returns the next observation and what happened."""
+
+    def close(self) -> None: ...
+
+
+class ReferenceSide(Protocol):
+    def reset(self) -> None: ...
+
+    def query(self, observation: Any) -> ReferenceQuery: ...

@@ -1,0 +1,114 @@
+"""Console scripts end to end on real files: torl-stage (LeRobot dataset and feature file), torl-online
+(built-in toy task) followed by torl-diagnose on what it wrote."""
+
+import csv
+import json
+
+import draccus
+
+import numpy as np
+import pytest
+from safetensors.numpy import save_file
+
+from lerobot_torl.data import schema
+from lerobot_torl.data.io import DatasetWriter
+from lerobot_torl.rl import diagnose, online_cli, stage_cli
+
+
+def stage_dataset(root, episodes=6, frames=60, seed=0):
+    """Frames 0-19 base, 20-39 cup_insert, 40-59 latch_lock; state and wrench move with the stage."""
+    rng = np.random.default_rng(seed)
+    with DatasetWriter(root, "local/stages", schema.SchemaOptions(cameras=(), use_videos=False)) as writer:
+        for _ in range(episodes):
+            for t in range(frames):
+                stage = t // 20
+                writer.add_frame(
+                    schema.Frame(
+                        state=rng.normal(0, 0.1, 7) + stage,
+                        wrench=rng.normal(0, 0.1, 12) + 2.0 * (stage == 2),
+                        action=np.zeros(7),
+                        stage=stage,
+                    ),
+                    task="latch",
+                )
+            writer.save_episode()
+
+
+def test_torl_stage_train_and_eval_on_a_lerobot_dataset(tmp_path, capsys):
+    stage_dataset(tmp_path / "ds")
+    metrics = stage_cli.main(["train", "--dataset_root", str(tmp_path / "ds"), "--output", str(tmp_path / "est"), "--no_vla_token", "--epochs", "40", "--held_out", "0.34"])
+    out = capsys.readouterr().out
+    assert "confusion" in out and "latch_lock" in out
+    # 6 chunks per episode (60 frames / K=10), 2 held-out episodes
+    assert metrics["num_chunks"] == 12 and len(metrics["held_out_episodes"]) == 2
+    assert metrics["accuracy"] > 0.8
+    assert (tmp_path / "est" / "metrics.json").is_file()
+    again = stage_cli.main(["eval", "--estimator", str(tmp_path / "est"), "--dataset_root", str(tmp_path / "ds")])
+    assert again["num_chunks"] == 36
+
+
+def test_torl_stage_requires_z_vla_unless_disabled(tmp_path):
+    stage_dataset(tmp_path / "ds", episodes=2)
+    with pytest.raises(ValueError, match="use_vla_token"):
+        stage_cli.main(["train", "--dataset_root", str(tmp_path / "ds"), "--output", str(tmp_path / "est"), "--epochs", "1"])
+
+
+def test_torl_stage_train_on_feature_file_with_z_vla(tmp_path):
+    rng = np.random.default_rng(0)
+    n = 24 * 12
+    stage = np.tile(np.repeat([0, 1, 2], 4), 24)
+    z = rng.normal(size=(n, 16)).astype(np.float32) + 2.0 * stage[:, None]
+    save_file(
+        {
+            "proprio": 0.1 * rng.normal(size=(n, 7)).astype(np.float32),
+            "wrench": 0.1 * rng.normal(size=(n, 12)).astype(np.float32),
+            "wrench_history": 0.1 * rng.normal(size=(n, 10, 12)).astype(np.float32),
+            "z_vla": z,
+            "stage": stage.astype(np.int64),
+            "episode": np.repeat(np.arange(24), 12),
+        },
+        str(tmp_path / "f.safetensors"),
+    )
+    metrics = stage_cli.main(["train", "--features", str(tmp_path / "f.safetensors"), "--output", str(tmp_path / "est"), "--epochs", "60"])
+    assert json.loads((tmp_path / "est" / "config.json").read_text())["dims"]["z_vla"] == 16
+    assert metrics["accuracy"] > 0.8
+
+
+def test_torl_online_toy_then_diagnose(tmp_path):
+    out = tmp_path / "run"
+    summary = online_cli.main(
+        [
+            "--env.type=toy_latch",
+            "--env.z_vla_dim=8",
+            f"--output_dir={out}",
+            "--schedule.warmup_chunks=20",
+            "--schedule.warmup_updates=20",
+            "--schedule.total_chunks=10",
+            "--schedule.checkpoint_every=20",
+            "--learner.batch_size=32",
+            "--eval_episodes=2",
+            "--wait_for_learner=true",
+        ]
+    )
+    assert summary["learner_steps"] == 20 + 5 * summary["online_chunks"]
+    assert summary["refiner_eval"]["trials"] == 2
+    assert (out / "learning_curve.png").stat().st_size > 0
+    assert json.loads((out / "summary.json").read_text())["variant"] == "torl"
+    ckpts = sorted((out / "checkpoints").iterdir())
+    report = diagnose.main(["--replay", str(out / "replay"), "--checkpoint", str(ckpts[-1]), "--actor_checkpoints", str(ckpts[0]), str(ckpts[-1]), "--episode_log", str(out)])
+    assert report["num_chunks"] == summary["online_chunks"] + summary["warmup_chunks"]
+    assert {row["critic_action"] for row in report["table7"]} == {f"{c}/{a}" for c in ("q_task", "q_ic") for a in ("data", "ref", "phi")}
+    assert report["table9"]["all"]["episodes"] > 0
+    online_rows = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["phase"] == "online"]
+    assert report["table9_episodes"]["all"]["episodes"] == len(online_rows)
+    assert report["table9_episodes"]["all"]["success_rate"] == sum(r["success"] == "True" for r in online_rows) / len(online_rows)
+    scored = online_cli.main(["--env.type=toy_latch", "--env.z_vla_dim=8", f"--output_dir={out}", "--eval_only=true", "--eval_episodes=2"])
+    assert scored["learner_steps"] == summary["learner_steps"] and scored["online_chunks"] == summary["online_chunks"]
+    assert (out / "eval.json").is_file()
+
+
+def test_torl_online_rejects_bad_variant(tmp_path):
+    with pytest.raises(draccus.utils.ParsingError) as excinfo:
+        online_cli.main(["--variant=sac", f"--output_dir={tmp_path}"])
+    cause = excinfo.value.__cause__ or excinfo.value.__context__
+    assert "variant" in str(cause) and "no_ic_critic" in str(cause)

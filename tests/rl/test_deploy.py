@@ -1,0 +1,104 @@
+"""The deployable ``torl`` policy: reference -> route -> refiner or base, K-step receding horizon."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
+from lerobot_torl.rl.learner import Learner
+
+from .conftest import sim_like_observation
+
+
+def refiner_checkpoint(path, z_vla):
+    cfg = RefinerConfig(dims=ContextDims(z_vla=z_vla), hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
+    return Learner(cfg, LearnerConfig()).save_checkpoint(path)
+
+
+def lerobot_batch(obs):
+    batch = {"observation.state": torch.as_tensor(obs["agent_pos"])[None], "observation.wrench": torch.as_tensor(obs["wrench"])[None], "task": ["flip the latch"]}
+    for cam, image in obs["pixels"].items():
+        batch[f"observation.images.{cam}"] = torch.as_tensor(image).permute(2, 0, 1)[None].float() / 255.0
+    return batch
+
+
+@pytest.mark.parametrize("route", ["latch_lock", "base"])
+def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_reference, tmp_path, route):
+    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
+    from lerobot_torl.rl.deploy.modeling_torl import TorlPolicy, save_torl_policy
+    from lerobot_torl.rl.learner import load_actor, policy_chunk
+    from lerobot_torl.rl.context import stack_queries
+
+    policy_dir, tok_dir, width = small_reference
+    refiner = refiner_checkpoint(tmp_path / "refiner", width)
+    cfg = TorlConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), refiners={"latch_lock": str(refiner)}, fixed_route=route)
+    saved = save_torl_policy(tmp_path / "torl", cfg)
+    policy = TorlPolicy.from_pretrained(saved)
+    assert json.loads((saved / "config.json").read_text())["type"] == "torl"
+    policy.reset()
+    rng = np.random.default_rng(0)
+    queries = []
+    original = policy.reference.query_lerobot
+    policy.reference.query_lerobot = lambda raw, history: queries.append(original(raw, history)) or queries[-1]
+    actions = [policy.select_action(lerobot_batch(sim_like_observation(rng)))[0].numpy() for _ in range(12)]
+    assert len(queries) == 2 and int(policy.queries) == 2  # steps 0 and 10
+    first = queries[0].validated(ContextDims(z_vla=width))
+    if route == "base":
+        expected = first.a_ref
+    else:
+        actor, normalizer, _ = load_actor(refiner)
+        expected = policy_chunk(actor, normalizer, stack_queries([first]))[0].numpy()
+        assert not np.allclose(expected, first.a_ref)
+    np.testing.assert_allclose(np.stack(actions[:10]), expected, rtol=1e-5, atol=1e-6)
+    assert policy.route_counts == {route: 2}
+    # the second query saw the wrench of the 10 steps in between through its history
+    assert not np.allclose(queries[1].wrench_history, queries[0].wrench_history)
+
+
+def test_fixed_route_must_have_a_refiner():
+    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
+
+    with pytest.raises(ValueError, match="fixed_route"):
+        TorlConfig(reference_path="x", fixed_route="latch_lock")
+
+
+def test_lerobot_eval_runs_the_torl_policy_on_the_twin(small_reference, tmp_path):
+    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
+    from lerobot_torl.rl.deploy.modeling_torl import save_torl_policy
+
+    policy_dir, tok_dir, width = small_reference
+    refiner = refiner_checkpoint(tmp_path / "refiner", width)
+    saved = save_torl_policy(tmp_path / "torl", TorlConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), refiners={"latch_lock": str(refiner)}, fixed_route="latch_lock"))
+    out = tmp_path / "eval"
+    cmd = [str(Path(sys.executable).parent / "lerobot-eval"), f"--policy.path={saved}", "--env.type=torl_latchbox", "--env.task=latch",
+           "--env.observation_height=48", "--env.observation_width=64", "--eval.n_episodes=1", "--eval.batch_size=1",
+           "--eval.use_async_envs=false", f"--output_dir={out}"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    overall = json.loads((out / "eval_info.json").read_text())["overall"]
+    assert overall["n_episodes"] == 1  # an untrained reference: the score itself is not the point here
+
+
+def test_latchbox_env_config_with_a_torl_reference(small_reference):
+    """--env.type=torl_latchbox --env.reference_path=...: z_vla width from the token encoder, one real query."""
+    from lerobot_torl.rl.online_cli import LatchboxEnvConfig
+
+    policy_dir, tok_dir, width = small_reference
+    with pytest.raises(ValueError, match="z_vla_dim=7"):
+        LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), z_vla_dim=7).build("latch_lock")
+    with pytest.raises(ValueError, match="token_encoder_path"):
+        LatchboxEnvConfig(reference_path=str(policy_dir)).build("latch_lock")
+    env, reference, dims = LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), image_height=16, image_width=20).build("latch_lock")
+    assert dims.z_vla == width
+    obs = env.reset(seed=0)
+    reference.reset()
+    query = reference.query(obs).validated(dims)
+    np.testing.assert_allclose(query.proprio, obs["agent_pos"], rtol=1e-6)
+    _, outcome = env.execute(query.a_ref)
+    assert outcome.executed.shape[1] == 7
+    env.close()

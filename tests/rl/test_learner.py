@@ -1,0 +1,162 @@
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_torl.rl.config import LearnerConfig
+from lerobot_torl.rl.learner import Learner, load_actor
+from lerobot_torl.rl.networks import Actor, Critics, context_group_dims
+from lerobot_torl.rl.replay import ChunkRecord, ChunkReplay
+
+from .conftest import SMALL_DIMS, random_query, small_refiner
+
+
+def filled_replay(rng, episodes=3, chunks=4):
+    replay = ChunkReplay(SMALL_DIMS, gamma=0.99, rho_int=0.5)
+    for ep in range(episodes):
+        for i in range(chunks):
+            last = i == chunks - 1
+            replay.add(
+                ChunkRecord(
+                    context=random_query(rng),
+                    a_data=rng.normal(size=(10, 7)),
+                    a_policy=rng.normal(size=(10, 7)),
+                    step_is_human=np.full(10, float(i == 2)),
+                    step_reward=np.eye(10)[9] * last,
+                    step_terminated=np.eye(10)[9] * last,
+                    next_context=None if last else random_query(rng),
+                    episode=ep,
+                    episode_end=last,
+                )
+            )
+    return replay
+
+
+def test_utd_and_actor_delay_counts(rng, learner_cfg):
+    learner = Learner(small_refiner(), learner_cfg)
+    replay = filled_replay(rng)
+    chunks_collected = 3
+    owed = learner.updates_owed(chunks_collected, already_done_online=0)
+    assert owed == 5 * 3
+    for _ in range(owed):
+        learner.step(replay.sample(16, rng))
+    assert learner.step_count == 15
+    assert learner.critic_updates == 15  # critic every learner step
+    assert learner.actor_updates == 7  # actor at steps 2, 4, ..., 14
+    assert learner.updates_owed(chunks_collected, already_done_online=15) == 0
+    assert learner.updates_owed(4, already_done_online=15) == 5
+
+
+def test_actor_parameters_change_only_on_actor_steps(rng, learner_cfg):
+    learner = Learner(small_refiner(), learner_cfg)
+    replay = filled_replay(rng)
+    before = copy.deepcopy(learner.actor.state_dict())
+    learner.step(replay.sample(16, rng))  # step 1: critic only
+    assert all(torch.equal(before[k], v) for k, v in learner.actor.state_dict().items())
+    learner.step(replay.sample(16, rng))  # step 2: critic + actor
+    assert any(not torch.equal(before[k], v) for k, v in learner.actor.state_dict().items())
+
+
+def test_target_critic_follows_by_ema_after_each_critic_update(rng):
+    cfg = LearnerConfig(batch_size=16, tau=0.1)
+    learner = Learner(small_refiner(), cfg)
+    replay = filled_replay(rng)
+    target_before = [p.detach().clone() for p in learner.critics_target.parameters()]
+    learner.step(replay.sample(16, rng))
+    for old, new_target, online in zip(target_before, learner.critics_target.parameters(), learner.critics.parameters()):
+        torch.testing.assert_close(new_target, 0.9 * old + 0.1 * online.detach())
+
+
+@pytest.mark.parametrize(
+    "variant, has_ic, has_wrench",
+    [("torl", True, True), ("rlt", False, False), ("no_wrench_context", True, False), ("no_ic_critic", False, True)],
+)
+def test_variants_switch_context_groups_and_critics(rng, learner_cfg, variant, has_ic, has_wrench):
+    cfg = small_refiner(variant)
+    groups = context_group_dims(cfg)
+    assert ("w_ref" in groups) == has_wrench and ("wrench_history" in groups) == has_wrench and ("wrench" in groups) == has_wrench
+    assert {"z_vla", "proprio", "a_ref"} <= set(groups)
+    critics = Critics(cfg)
+    assert ("q_ic" in critics.heads_names) == has_ic
+    learner = Learner(cfg, learner_cfg)
+    replay = filled_replay(rng)
+    stats = {}
+    for _ in range(2):
+        stats.update(learner.step(replay.sample(16, rng)))
+    assert ("q_ic" in stats) == has_ic and ("ic_hinge" in stats) == has_ic
+
+
+def test_rlt_reference_dropout_zeroes_a_ref_only_in_training(rng):
+    cfg = small_refiner("rlt", reference_dropout=1.0)
+    actor = Actor(cfg)
+    groups = {name: torch.randn(4, width) for name, width in context_group_dims(cfg).items()}
+    blank = {**groups, "a_ref": torch.zeros_like(groups["a_ref"])}
+    actor.train()
+    torch.testing.assert_close(actor(groups), actor(blank))
+    actor.eval()
+    assert not torch.allclose(actor(groups), actor(blank))
+    assert small_refiner("torl", reference_dropout=1.0).actor_reference_dropout == 0.0
+
+
+def test_actor_outputs_full_chunk_and_act_returns_absolute(rng, learner_cfg):
+    learner = Learner(small_refiner(), learner_cfg)
+    q = random_query(rng)
+    ctx = {k: torch.as_tensor(v[None], dtype=torch.float32) for k, v in q.as_dict().items()}
+    chunk = learner.act(ctx)
+    assert chunk.shape == (1, 10, 7)
+    a_n = learner.actor(learner.normalizer.context_groups(ctx))
+    torch.testing.assert_close(chunk, a_n * learner.normalizer.delta_std + ctx["proprio"][:, None])
+
+
+def test_checkpoint_roundtrip_and_resume_state(tmp_path, rng, learner_cfg):
+    learner = Learner(small_refiner(), learner_cfg)
+    replay = filled_replay(rng)
+    learner.normalizer.fit({k: replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")})
+    for _ in range(4):
+        learner.step(replay.sample(16, rng))
+    learner.save_checkpoint(tmp_path / "ckpt", extra_state={"chunks_collected": 7})
+    restored = Learner.from_checkpoint(tmp_path / "ckpt")
+    assert (restored.step_count, restored.actor_updates, restored.critic_updates) == (4, 2, 4)
+    assert restored.extra_state == {"chunks_collected": 7}
+    for a, b in zip(learner.critics_target.parameters(), restored.critics_target.parameters()):
+        assert torch.equal(a, b)
+    assert torch.equal(learner.normalizer.delta_std, restored.normalizer.delta_std)
+    # identical next update from identical state (optimizer moments restored)
+    batch = replay.sample(16, np.random.default_rng(5))
+    torch.manual_seed(0)
+    s1 = learner.step(batch)
+    torch.manual_seed(0)
+    s2 = restored.step(batch)
+    assert s1["q_task"] == pytest.approx(s2["q_task"], rel=1e-5)
+    for a, b in zip(learner.critics.parameters(), restored.critics.parameters()):
+        torch.testing.assert_close(a, b)
+    actor, normalizer, cfg = load_actor(tmp_path / "ckpt")
+    assert cfg.variant == "torl" and normalizer.fitted
+
+
+def test_failed_checkpoint_save_keeps_previous(tmp_path, rng, learner_cfg, monkeypatch):
+    learner = Learner(small_refiner(), learner_cfg)
+    learner.save_checkpoint(tmp_path / "ckpt")
+    learner.step_count = 99
+    import lerobot_torl.rl.learner as module
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(module, "save_file", broken)
+    with pytest.raises(OSError):
+        learner.save_checkpoint(tmp_path / "ckpt")
+    assert Learner.from_checkpoint(tmp_path / "ckpt").step_count == 0
+    assert [p.name for p in tmp_path.iterdir()] == ["ckpt"]
+
+
+def test_actor_chunk_is_softly_bounded():
+    cfg = small_refiner(actor_output_bound=2.0)
+    actor = Actor(cfg)
+    huge = {name: 1e4 * torch.randn(3, width) for name, width in context_group_dims(cfg).items()}
+    out = actor(huge)
+    assert out.abs().max() <= 2.0 + 1e-5
+    small = {name: torch.zeros(1, width) for name, width in context_group_dims(cfg).items()}
+    raw = actor.head(actor.encoder(small)).view(1, 10, 7)
+    torch.testing.assert_close(actor(small), 2.0 * torch.tanh(raw / 2.0))
