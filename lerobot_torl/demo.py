@@ -45,9 +45,11 @@ class Preset:
 
 
 PRESETS = {
-    "default": Preset("default", episodes_per_task=12, image_size=(48, 64), train_steps=3000, batch_size=8,
-                      token_encoder_steps=400, stage_epochs=30, online_warmup_chunks=150, online_warmup_updates=1000,
-                      online_total_chunks=400, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
+    # Sized for ~35 minutes on the 2-core CPU box: lerobot-train runs ~3 steps/s at batch 8 there (PNG decoding of
+    # three cameras dominates), the learner ~11 updates/s, the sim with three cameras ~30 ms per step.
+    "default": Preset("default", episodes_per_task=12, image_size=(48, 64), train_steps=1200, batch_size=8,
+                      token_encoder_steps=300, stage_epochs=30, online_warmup_chunks=100, online_warmup_updates=600,
+                      online_total_chunks=300, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
     "quick": Preset("quick", episodes_per_task=1, image_size=(32, 40), train_steps=6, batch_size=2,
                     token_encoder_steps=4, stage_epochs=2, online_warmup_chunks=4, online_warmup_updates=8,
                     online_total_chunks=8, online_variants=("torl",), trials=1, policy_chunk=20),
@@ -85,7 +87,7 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
             "--dataset.repo_id=local/demo_demos", f"--dataset.root={merged}", f"--output_dir={train / fusion}",
             f"--steps={preset.train_steps}", f"--batch_size={preset.batch_size}", f"--save_freq={preset.train_steps}",
             f"--log_freq={max(1, preset.train_steps // 20)}", "--num_workers=0", "--wandb.enable=false", "--seed=0",
-        )], estimate_s=30 + preset.train_steps * preset.batch_size / 60)
+        )], estimate_s=30 + preset.train_steps / 3.0)
     reference = train / "torl" / "checkpoints" / "last" / "pretrained_model"
     baseline = train / "none" / "checkpoints" / "last" / "pretrained_model"
     pipeline.add("train token encoder (z_vla)", [python_cli(

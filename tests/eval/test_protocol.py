@@ -57,3 +57,15 @@ def test_protocol_scores_the_scripted_expert_on_the_sim_twin():
     assert [t.seed for t in latch.trials] == split.seeds("latch")
     assert latch.successes >= 2, [(t.success, t.failure) for t in latch.trials]
     assert all(t.steps > 20 and np.isfinite(t.max_normal_force) for t in latch.trials)
+
+
+def test_newest_learner_checkpoint_is_found_in_a_torl_online_run(tmp_path):
+    from lerobot_torl.rl.deploy.cli import newest_checkpoint
+
+    for step in ("000000100", "000001000", "000000999"):
+        (tmp_path / "run" / "checkpoints" / step).mkdir(parents=True)
+    assert newest_checkpoint(tmp_path / "run").name == "000001000"
+    assert newest_checkpoint(tmp_path / "run" / "checkpoints" / "000000100").name == "000000100"
+    (tmp_path / "empty" / "checkpoints").mkdir(parents=True)
+    with pytest.raises(FileNotFoundError, match="no learner checkpoint"):
+        newest_checkpoint(tmp_path / "empty")

@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from lerobot.configs import PreTrainedConfig
-from lerobot.optim.optimizers import AdamWConfig
+
+from lerobot_torl.policies.inference_only import InferenceOnlyConfig
 from lerobot.utils.constants import OBS_ENV_STATE
 
 TASKS = ("coffee_cup", "latch", "egg", "full_task")
@@ -17,7 +18,7 @@ TASKS = ("coffee_cup", "latch", "egg", "full_task")
 
 @PreTrainedConfig.register_subclass("torl_scripted")
 @dataclass
-class TorlScriptedConfig(PreTrainedConfig):
+class TorlScriptedConfig(InferenceOnlyConfig):
     """Scripted latch-box expert. Nothing to train; ``seed`` makes its imperfection reproducible."""
 
     task: str = "coffee_cup"  # which plan to run: coffee_cup | latch | egg | full_task
@@ -30,24 +31,6 @@ class TorlScriptedConfig(PreTrainedConfig):
         super().__post_init__()
         if self.task not in TASKS:
             raise ValueError(f"--policy.task={self.task!r}; expected one of {list(TASKS)}")
-
-    @property
-    def observation_delta_indices(self) -> None:
-        return None
-
-    @property
-    def action_delta_indices(self) -> None:
-        return None
-
-    @property
-    def reward_delta_indices(self) -> None:
-        return None
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(lr=0.0)
-
-    def get_scheduler_preset(self) -> None:
-        return None
 
     def validate_features(self) -> None:
         if self.input_features and OBS_ENV_STATE not in self.input_features:

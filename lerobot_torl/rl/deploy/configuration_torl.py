@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lerobot.configs import PreTrainedConfig
-from lerobot.optim.optimizers import AdamWConfig
+
+from lerobot_torl.policies.inference_only import InferenceOnlyConfig
 
 
 @PreTrainedConfig.register_subclass("torl")
 @dataclass
-class TorlConfig(PreTrainedConfig):
+class TorlConfig(InferenceOnlyConfig):
     reference_path: str = ""  # torl_reference checkpoint directory (policy + processors)
     token_encoder_path: str | None = None  # frozen z_vla token encoder (required when a refiner or estimator uses z_vla)
     estimator_path: str | None = None  # stage estimator directory (torl-stage train); None -> fixed_route
@@ -30,24 +31,6 @@ class TorlConfig(PreTrainedConfig):
         super().__post_init__()
         if self.fixed_route != "base" and self.fixed_route not in self.refiners:
             raise ValueError(f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}")
-
-    @property
-    def observation_delta_indices(self) -> None:
-        return None
-
-    @property
-    def action_delta_indices(self) -> None:
-        return None
-
-    @property
-    def reward_delta_indices(self) -> None:
-        return None
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(lr=0.0)
-
-    def get_scheduler_preset(self) -> None:
-        return None
 
     def validate_features(self) -> None:
         pass
