@@ -122,6 +122,13 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
             "torl-eval", "protocol", f"--policy.path={path}", "--env.type=torl_latchbox", "--tasks", *tasks,
             "--trials", preset.trials, "--image-size", h, w, "--method", METHOD_NAMES[method], "--out", evals))
     pipeline.add("protocol on held-out seeds", protocol, estimate_s=preset.trials * 7 * 8)
+    calls = ["--warmup", 5, "--calls", 30] if preset.name != "quick" else ["--warmup", 1, "--calls", 3]
+    pipeline.add("latency (Table 10)", [python_cli(
+        "torl-eval", "latency", f"--base.path={baseline}", f"--policy.path={deployed}", "--image-size", h, w, *calls,
+        "--out", out / "latency.md")], estimate_s=60)
+    pipeline.add("diagnostic plots (Figs. 9, 11, 13)", [python_cli(
+        "torl-eval", "plots", f"--policy.path={reference}", f"--dataset.root={merged}",
+        "--estimator", out / "stage_estimator", "--episode", preset.episodes_per_task, "--out", out / "plots")], estimate_s=30)
     pipeline.add("report", [[sys.executable, "-m", "lerobot_torl.demo", "report", "--out", str(out),
                              "--preset", preset.name]], estimate_s=20)
     return pipeline
@@ -229,6 +236,8 @@ def write_report(out: Path, preset: Preset) -> Path:
                   "| variant | learner steps | online episodes | success early → late | human-step ratio early → late | "
                   "interventions / episode early → late | intervention-free early → late |",
                   "|---|---|---|---|---|---|---|", *online, ""]
+    if (out / "latency.md").is_file():
+        lines += ["## Latency (the paper's Table 10, on this machine)", "", (out / "latency.md").read_text(), ""]
     metrics = _load_json(out / "stage_estimator" / "metrics.json")
     if metrics:
         labels = metrics["labels"]

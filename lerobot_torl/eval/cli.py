@@ -2,7 +2,8 @@
 
   torl-eval protocol --policy.path=CKPT --env.type=torl_latchbox [--method NAME] [--tasks T ...] [--trials N] [--out DIR]
   torl-eval table RUN.json [RUN.json ...] [--out TABLE.md]
-  torl-eval latency --policy.path=CKPT [--estimator PATH --refiner PATH]
+  torl-eval plots --policy.path=CKPT --dataset.root=DIR [--estimator DIR] [--out DIR]
+  torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--device cuda]
 
 ``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
 task by default, no interventions, no updates) and writes ``<out>/<method>.json``; ``table`` renders
@@ -50,6 +51,30 @@ def _table(args) -> int:
     return 0
 
 
+def _latency(args) -> int:
+    from lerobot_torl.eval.latency import latency_table, measure
+
+    rows, sizes = measure(args.base_path, args.policy_path, stage=args.stage, task=args.task,
+                          image_size=tuple(args.image_size), device=args.device, warmup=args.warmup, calls=args.calls)
+    text = latency_table(rows, sizes, args.device, args.warmup, args.calls)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def _plots(args) -> int:
+    from lerobot_torl.eval.plots import future_wrench_figures, stage_trace_figure
+
+    paths = future_wrench_figures(args.policy_path, args.dataset_root, args.out, queries=args.queries, device=args.device)
+    if args.estimator:
+        paths.append(stage_trace_figure(args.estimator, args.dataset_root, args.episode, args.out))
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torl-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -65,6 +90,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", default="outputs/eval", help="folder for <method>.json")
     p.set_defaults(func=_protocol)
+    p = sub.add_parser("latency", help="the paper's Table 10: per-component and end-to-end query latency")
+    p.add_argument("--base.path", dest="base_path", required=True, help="fusion=none torl_reference checkpoint (the pi0.5-style base)")
+    p.add_argument("--policy.path", dest="policy_path", required=True, help="deployable torl policy (torl-deploy) with estimator + refiner")
+    p.add_argument("--stage", default="latch_lock", help="refined stage whose actor is timed")
+    p.add_argument("--task", default="latch", help="sim task the observation comes from")
+    p.add_argument("--image-size", nargs=2, type=int, default=(48, 64), metavar=("H", "W"))
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--warmup", type=int, default=5, help="warm-up calls per row (paper: 5)")
+    p.add_argument("--calls", type=int, default=30, help="timed calls per row (paper: 30)")
+    p.add_argument("--out", default=None, help="also write the table (Markdown) here")
+    p.set_defaults(func=_latency)
+    p = sub.add_parser("plots", help="Figs. 11/13 (future wrench) and 9 (stage trace) from trained parts")
+    p.add_argument("--policy.path", dest="policy_path", required=True, help="torl_reference checkpoint that predicts future wrench")
+    p.add_argument("--dataset.root", dest="dataset_root", required=True, help="dataset in the project schema")
+    p.add_argument("--estimator", default=None, help="stage estimator directory (adds stage_trace.png)")
+    p.add_argument("--episode", type=int, default=0, help="episode of the stage trace")
+    p.add_argument("--queries", type=int, default=4, help="contact query times in the Fig. 13 panel")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", default="outputs/plots")
+    p.set_defaults(func=_plots)
     p = sub.add_parser("table", help="render protocol runs in the paper's layout")
     p.add_argument("runs", nargs="+")
     p.add_argument("--out", default=None)
@@ -73,6 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # the sim renders headless unless told otherwise
     args = build_parser().parse_args(argv)
     return args.func(args)
 

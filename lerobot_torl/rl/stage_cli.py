@@ -22,7 +22,6 @@ import numpy as np
 
 from lerobot_torl.rl.config import ContextDims, EstimatorConfig, load_stage2_config
 
-HISTORY_SPACING_FRAMES = 4  # 0.2 s at 20 Hz
 
 
 def samples_from_dataset(root: str | Path, dims: ContextDims):
@@ -36,16 +35,17 @@ def samples_from_dataset(root: str | Path, dims: ContextDims):
     labels = tuple(schema.stage_labels_of(info.get("features", {})))
     state, wrench = cols[schema.STATE].astype(np.float32), cols[schema.WRENCH].astype(np.float32)
     stage, episode = cols[schema.STAGE].reshape(-1).astype(np.int64), cols["episode_index"].reshape(-1).astype(np.int64)
-    rows = []
+    starts = []
     for ep in np.unique(episode):
-        idx = np.flatnonzero(episode == ep)
-        for start in range(0, len(idx), dims.chunk):
-            t = idx[start]
-            hist_pos = np.clip(start - HISTORY_SPACING_FRAMES * np.arange(dims.history - 1, -1, -1), 0, None)
-            rows.append((t, idx[hist_pos], ep))
-    t = np.array([r[0] for r in rows])
-    hist = np.stack([wrench[r[1]] for r in rows])
-    return StageSamples(state[t], wrench[t], hist, None, stage[t], np.array([r[2] for r in rows])), labels
+        starts.extend(np.flatnonzero(episode == ep)[:: dims.chunk])
+    t = np.array(starts)
+    # The same J-sample history (0.2 s apart, clamped at the episode start) the reference is trained on.
+    from lerobot_torl.data.wrench import WrenchWindowTable
+
+    table = WrenchWindowTable({"index": cols["index"], "episode_index": episode, schema.WRENCH: wrench},
+                              fps=float(info["fps"]), history_len=dims.history, history_window_s=0.2 * dims.history)
+    hist = table.windows(cols["index"][t]).history
+    return StageSamples(state[t], wrench[t], hist, None, stage[t], episode[t]), labels
 
 
 def samples_from_features(path: str | Path):
