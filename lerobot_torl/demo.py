@@ -190,7 +190,13 @@ def _online_summary(variant: str, run_dir: Path) -> str | None:
 
 def write_report(out: Path, preset: Preset) -> Path:
     from lerobot_torl.demo_runner import commands_markdown, fmt_duration
-    from lerobot_torl.eval.protocol import ablation_table, failure_table, main_table
+    from lerobot_torl.eval.protocol import (
+        PAPER_ONLINE_ABLATIONS,
+        PAPER_REFERENCE_ABLATIONS,
+        ablation_table,
+        failure_table,
+        main_table,
+    )
 
     state = _load_json(out / "pipeline.json") or []
     runs = {}
@@ -222,6 +228,12 @@ def write_report(out: Path, preset: Preset) -> Path:
         "### Failures by name",
         "",
         failure_table(ordered) if ordered else "(none)",
+        "",
+        ablation_table(ordered, PAPER_REFERENCE_ABLATIONS, "Reference ablations (not run by the demo: train "
+                       "--policy.use_history_token=false etc. and score with --method '<row name>' to fill them)"),
+        "",
+        ablation_table(ordered, PAPER_ONLINE_ABLATIONS, "Online ablations (the demo trains them on the latch stage; "
+                       "see the online table below)"),
         "",
         "### Agreement with the paper's ordering",
         "",

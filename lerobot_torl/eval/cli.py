@@ -18,7 +18,18 @@ import re
 import sys
 from pathlib import Path
 
-from lerobot_torl.eval.protocol import TASKS, load_split, main_table, results_to_json, run_protocol, write_json, failure_table
+from lerobot_torl.eval.protocol import (
+    PAPER_ONLINE_ABLATIONS,
+    PAPER_REFERENCE_ABLATIONS,
+    TASKS,
+    ablation_table,
+    failure_table,
+    load_split,
+    main_table,
+    results_to_json,
+    run_protocol,
+    write_json,
+)
 
 
 def _protocol(args) -> int:
@@ -44,7 +55,11 @@ def _protocol(args) -> int:
 
 def _table(args) -> int:
     runs = [json.loads(Path(p).read_text()) for p in args.runs]
-    text = main_table(runs) + "\n\n" + failure_table(runs) + "\n"
+    text = "\n\n".join([
+        main_table(runs), failure_table(runs),
+        ablation_table(runs, PAPER_REFERENCE_ABLATIONS, "Reference ablations (name a run after a row to fill it)"),
+        ablation_table(runs, PAPER_ONLINE_ABLATIONS, "Online ablations"),
+    ]) + "\n"
     if args.out:
         Path(args.out).write_text(text)
     print(text)

@@ -211,13 +211,14 @@ def main_table(runs: list[dict]) -> str:
 
 
 def ablation_table(runs: list[dict], paper: dict[str, tuple[int, int, int]], title: str) -> str:
-    lines = [f"**{title}** (ours; paper's real-robot numbers in brackets where the row exists)", "",
+    """One of the paper's ablation tables: every paper row, with ours beside it where a run of that name exists."""
+    ours = {run["method"]: run["tasks"] for run in runs}
+    lines = [f"**{title}** — ours (sim) | paper (real robot, out of 30)", "",
              "| variant | Cup | Latch | Egg |", "|---|---|---|---|"]
-    for run in runs:
-        tasks = run["tasks"]
-        ref = paper.get(run["method"])
-        cells = [_cell(tasks.get(t)) + (f" [{ref[i]}/30]" if ref else "") for i, t in enumerate(("coffee_cup", "latch", "egg"))]
-        lines.append(f"| {run['method']} | " + " | ".join(cells) + " |")
+    for method, reference in paper.items():
+        tasks = ours.get(method, {})
+        cells = [f"{_cell(tasks.get(t))} \\| {reference[i]}/30" for i, t in enumerate(("coffee_cup", "latch", "egg"))]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
