@@ -245,7 +245,9 @@ def write_report(out: Path, preset: Preset) -> Path:
     if online:
         lines += ["## Online refinement (latch stage, scripted supervisor as the human)", "",
                   "Per variant, over the first and the last quarter of online episodes (the paper's Table 9 statistics):", "",
-                  "| variant | learner steps | online episodes | success early → late | human-step ratio early → late | "
+                  "Episode success here includes the supervisor's takeovers (training episodes); the autonomous "
+                  "score of the refined policy is the protocol row above.", "",
+                  "| variant | learner steps | online episodes | success (with takeovers) early → late | human-step ratio early → late | "
                   "interventions / episode early → late | intervention-free early → late |",
                   "|---|---|---|---|---|---|---|", *online, ""]
     if (out / "latency.md").is_file():
