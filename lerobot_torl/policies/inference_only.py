@@ -57,3 +57,15 @@ def make_passthrough_pre_post_processors(device: str | None):
         to_output=transition_to_policy_action,
     )
     return preprocessor, postprocessor
+
+
+def save_inference_only_policy(policy, directory) -> "Path":
+    """Write ``policy`` (config + weights) and its pass-through processors: a ``--policy.path`` directory."""
+    from pathlib import Path
+
+    directory = Path(directory)
+    policy.save_pretrained(directory)
+    preprocessor, postprocessor = make_passthrough_pre_post_processors(policy.config.device)
+    preprocessor.save_pretrained(directory)
+    postprocessor.save_pretrained(directory)
+    return directory

@@ -67,16 +67,9 @@ class TorlScriptedPolicy(PreTrainedPolicy):
 
 def save_scripted_policy(directory: str | Path, task: str, imperfect: bool = False, seed: int = 0) -> Path:
     """Write a ``torl_scripted`` checkpoint (config, buffer, identity processors) for ``--policy.path``."""
-    from .processor_scripted import make_torl_scripted_pre_post_processors
+    from lerobot_torl.policies.inference_only import save_inference_only_policy
 
-    directory = Path(directory)
-    config = TorlScriptedConfig(task=task, imperfect=imperfect, seed=seed)
-    policy = TorlScriptedPolicy(config)
-    policy.save_pretrained(directory)
-    preprocessor, postprocessor = make_torl_scripted_pre_post_processors(config)
-    preprocessor.save_pretrained(directory)
-    postprocessor.save_pretrained(directory)
-    return directory
+    return save_inference_only_policy(TorlScriptedPolicy(TorlScriptedConfig(task=task, imperfect=imperfect, seed=seed)), directory)
 
 
 __all__ = ["TorlScriptedPolicy", "save_scripted_policy"]

@@ -132,15 +132,9 @@ class TorlPolicy(PreTrainedPolicy):
 
 def save_torl_policy(directory: str | Path, config: TorlConfig) -> Path:
     """Write a ``torl`` checkpoint (config referencing the parts, identity processors) for ``--policy.path``."""
-    from .processor_torl import make_torl_pre_post_processors
+    from lerobot_torl.policies.inference_only import save_inference_only_policy
 
-    directory = Path(directory)
-    policy = TorlPolicy(config)
-    policy.save_pretrained(directory)
-    preprocessor, postprocessor = make_torl_pre_post_processors(config)
-    preprocessor.save_pretrained(directory)
-    postprocessor.save_pretrained(directory)
-    return directory
+    return save_inference_only_policy(TorlPolicy(config), directory)
 
 
 __all__ = ["TorlPolicy", "save_torl_policy"]
