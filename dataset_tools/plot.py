@@ -12,6 +12,7 @@ import numpy as np
 
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import DatasetError, load_columns, read_info
+from lerobot_torl.figures import save_figure
 
 STAGE_COLOURS = ("#ffffff", "#cfe8ff", "#ffe2b8", "#d8f5d0", "#f3d1f4", "#fff5b0", "#e0e0e0")
 
@@ -81,10 +82,4 @@ def plot_episode(root: str | Path, episode: int, out: str | Path) -> Path:
         fig.legend(handles, names, loc="upper center", bbox_to_anchor=(0.5, 0.965), ncol=len(names), fontsize=9, frameon=False)
     fig.suptitle(f"{Path(root).name} — episode {episode}: fingertip wrench and actions", y=0.995)
     fig.tight_layout(rect=(0, 0, 1, 0.945))
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out, dpi=110)

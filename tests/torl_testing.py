@@ -86,3 +86,15 @@ def tree_digest(root: Path) -> str:
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()
+
+
+def wait_until(predicate, timeout_s: float = 3.0) -> bool:
+    """Poll ``predicate`` every 5 ms until it holds or ``timeout_s`` passes (for background threads)."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return bool(predicate())

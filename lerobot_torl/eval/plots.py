@@ -14,17 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_torl.data import schema
-
-
-def _savefig(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+from lerobot_torl.figures import save_figure
 
 
 def contact_queries(root: Path, count: int, horizon: int) -> list[int]:
@@ -90,7 +80,7 @@ def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out
     axes[0][0].legend(fontsize=8)
     fig.suptitle("Future fingertip force: measured vs predicted by the reference (paper Fig. 13)")
     fig.tight_layout()
-    paths.append(_savefig(fig, Path(out_dir) / "future_wrench_norms.png"))
+    paths.append(save_figure(fig, Path(out_dir) / "future_wrench_norms.png"))
 
     fig, axes = plt.subplots(2, 6, figsize=(18, 5.5), sharex=True)
     m, p = measured[0], predicted[0]
@@ -103,7 +93,7 @@ def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out
     axes[0][0].legend(fontsize=8)
     fig.suptitle(f"Per-component future wrench at frame index {indices[0]} (paper Fig. 11)")
     fig.tight_layout()
-    paths.append(_savefig(fig, Path(out_dir) / "future_wrench_components.png"))
+    paths.append(save_figure(fig, Path(out_dir) / "future_wrench_components.png"))
     return paths
 
 
@@ -139,4 +129,4 @@ def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, epi
     accuracy = float(np.mean(np.asarray(truth) == np.asarray(predicted)))
     fig.suptitle(f"Stage estimate vs ground truth, episode {episode}: chunk accuracy {100 * accuracy:.1f}% (paper Fig. 9)")
     fig.tight_layout()
-    return _savefig(fig, Path(out_dir) / "stage_trace.png")
+    return save_figure(fig, Path(out_dir) / "stage_trace.png")

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from lerobot_torl.figures import save_figure
 from lerobot_torl.rl.chunks import count_takeovers
 from lerobot_torl.rl.config import LearnerConfig, RefinerConfig, ScheduleConfig
 from lerobot_torl.rl.context import ReferenceQuery, stack_queries
@@ -415,12 +416,7 @@ def plot_learning_curve(stats: list[EpisodeStats], path: str | Path, window: int
         a.set_ylabel(f"{label} (rolling {window})")
     fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
 
 
 def read_episode_log(run_dir: str | Path) -> list[EpisodeStats]:
@@ -452,9 +448,4 @@ def plot_comparison(runs: dict[str, str | Path], path: str | Path, window: int =
         a.set_xlabel("training episode (warmup first)")
         a.legend()
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)

@@ -7,6 +7,8 @@ import struct
 import numpy as np
 import pytest
 
+from torl_testing import wait_until
+
 from lerobot_torl.robots.piper_pika.pika_serial import (
     MAX_MOTOR_ANGLE,
     JsonStreamParser,
@@ -57,11 +59,11 @@ def test_gripper_reads_opening_and_sends_position_commands(fake_pika):
         gripper.enable()
         angle = gripper.set_opening(0.05)
         assert angle == pytest.approx(motor_angle_from_opening(0.05))
-        deadline_ok = _wait(lambda: fake_pika.position_commands())
+        deadline_ok = wait_until(lambda: fake_pika.position_commands())
         assert deadline_ok
         assert fake_pika.position_commands()[-1] == pytest.approx(angle, rel=1e-6)  # float32 on the wire
         assert fake_pika.current_limit_a == pytest.approx(1.2)
-        assert _wait(lambda: abs(gripper.opening() - 0.05) < 1e-6)
+        assert wait_until(lambda: abs(gripper.opening() - 0.05) < 1e-6)
         assert gripper.current_ma() == -100
     finally:
         gripper.disconnect()
@@ -74,7 +76,7 @@ def test_sense_reports_trigger_opening_and_button(fake_sense):
         assert sense.opening() == pytest.approx(opening_from_motor_angle(0.6), abs=1e-6)
         assert not sense.button()
         fake_sense.command_button = 1
-        assert _wait(sense.button)
+        assert wait_until(sense.button)
     finally:
         sense.disconnect()
 
@@ -87,12 +89,3 @@ def test_missing_port_and_silent_device_say_what_to_check(fake_pika, tmp_path):
         PikaGripper(fake_pika.port, telemetry_timeout_s=0.3).connect()
 
 
-def _wait(predicate, timeout_s=3.0):
-    import time
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return bool(predicate())

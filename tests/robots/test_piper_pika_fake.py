@@ -18,15 +18,9 @@ from lerobot_torl.robots.piper_pika.constants import MILLIDEG_PER_RAD, default_j
 from lerobot_torl.robots.piper_pika.driver import EmergencyStopError, PiperPikaDriver, PiperPikaError
 from lerobot_torl.robots.piper_pika.pika_serial import PikaCommand, PikaError, motor_angle_from_opening, opening_from_motor_angle
 from lerobot_torl.robots.tactile import StaleTactileError
+from torl_testing import wait_until
 
 
-def wait_until(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return bool(predicate())
 
 
 @pytest.fixture

@@ -9,6 +9,8 @@ import time
 import numpy as np
 import pytest
 
+from torl_testing import wait_until
+
 from lerobot_torl.robots.tactile import (
     FakeTactileConfig,
     ReplayTactileConfig,
@@ -20,13 +22,6 @@ from lerobot_torl.robots.tactile import (
 )
 
 
-def wait_until(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
 
 
 @pytest.fixture

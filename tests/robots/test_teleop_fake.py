@@ -4,7 +4,6 @@ and a foot pedal read from an evdev-format pipe."""
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import pytest
@@ -13,15 +12,9 @@ from lerobot_torl.robots.piper_pika.pika_serial import opening_from_motor_angle
 from lerobot_torl.robots.teleop.inputs import EvdevPedalInput, QueueInput, pack_input_event
 from lerobot_torl.robots.teleop.intervention import InterventionSettings, InterventionTeleopCore
 from lerobot_torl.robots.teleop.leaders import LeaderError
+from torl_testing import wait_until
 
 
-def wait_until(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return bool(predicate())
 
 
 @pytest.fixture
