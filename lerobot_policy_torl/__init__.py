@@ -1,9 +1,10 @@
 """LeRobot plugin entry: LeRobot imports this package because the distribution is named
 ``lerobot_policy_torl``. Importing it registers every lerobot_torl policy, env, robot, teleoperator
-and processor step with LeRobot's registries (cheaply: configs only, no model code).
+and processor step with LeRobot's registries (cheaply: configs only, no model code; the policy configs
+that build on ``lerobot.policies`` register when that package is imported, see ``lerobot_torl.registry``).
 Run ``torl-doctor`` to see what was registered and why anything was not.
 """
 
 from lerobot_torl.registry import register_all
 
-REGISTRATION_RESULTS = register_all()
+REGISTRATION_RESULTS = register_all(defer_policy_modules=True)

@@ -12,8 +12,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def run_python(code: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=300, cwd=ROOT)
+def run_python(*pieces: str) -> subprocess.CompletedProcess:
+    code = "\n".join(textwrap.dedent(piece) for piece in pieces)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
 
 
 def test_lerobot_plugin_discovery_imports_our_distribution_and_registers_the_processor_step():
@@ -38,6 +39,62 @@ def test_lerobot_plugin_discovery_imports_our_distribution_and_registers_the_pro
     assert result.returncode == 0, result.stderr
     assert "torl_wrench_windows" in result.stdout
     assert "heavy: []" in result.stdout, "plugin registration must not import model or sim code"
+
+
+POLICY_STEP_CHECK = """
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.processor.pipeline import ProcessorStepRegistry
+    print("policy:", "torl_reference" in PreTrainedConfig.get_known_choices(),
+          "tokenizer step:", "torl_tokenizer_processor" in ProcessorStepRegistry.list())
+"""
+
+
+def test_plugin_in_a_policy_free_cli_defers_the_pi05_config_until_lerobot_policies_is_imported():
+    # lerobot-teleoperate / -replay / -calibrate never import lerobot.policies (~900 modules); the plugin
+    # must not make them, yet torl_reference must appear the moment anything imports that package.
+    result = run_python(
+        """
+        import sys
+        import lerobot.scripts.lerobot_teleoperate
+        from lerobot.utils.import_utils import register_third_party_plugins
+        register_third_party_plugins()
+        assert "lerobot_policy_torl" in sys.modules
+        print("policies imported by the plugin:", "lerobot.policies" in sys.modules)
+        from lerobot.envs.configs import EnvConfig
+        from lerobot.robots.config import RobotConfig
+        print("env+robot:", "torl_latchbox" in EnvConfig.get_known_choices(), "piper_pika" in RobotConfig.get_known_choices())
+        """,
+        POLICY_STEP_CHECK,
+        "import lerobot.policies",
+        POLICY_STEP_CHECK,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "policies imported by the plugin: False" in result.stdout
+    assert "env+robot: True True" in result.stdout
+    before, after = result.stdout.split("policy:")[1:]
+    assert "False" in before and "tokenizer step: False" in before
+    assert after.strip() == "True tokenizer step: True", result.stdout
+    assert "could not register" not in result.stderr
+
+
+def test_plugin_then_a_direct_import_of_our_config_registers_both_policy_modules():
+    # The post-import hook fires while our own config module is the one importing lerobot.policies.
+    result = run_python(
+        """
+        import lerobot_policy_torl
+        from lerobot_torl.policies.torl_reference import TorlReferenceConfig
+        """,
+        POLICY_STEP_CHECK,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "policy: True tokenizer step: True" in result.stdout
+    assert "could not register" not in result.stderr
+
+
+def test_plugin_after_lerobot_policies_registers_everything_at_once():
+    result = run_python("import lerobot.policies, lerobot_policy_torl", POLICY_STEP_CHECK)
+    assert result.returncode == 0, result.stderr
+    assert "policy: True tokenizer step: True" in result.stdout
 
 
 def test_doctor_lists_every_registration_and_exits_0():

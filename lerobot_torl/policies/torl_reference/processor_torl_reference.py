@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -27,7 +27,8 @@ from lerobot.processor import (
 
 from lerobot_torl.data.processor_steps import WrenchWindowsProcessorStep, wrench_std_from_stats
 
-from .configuration_torl_reference import TorlReferenceConfig
+if TYPE_CHECKING:  # annotation only: lerobot_torl.registry may import this while the config module initialises
+    from .configuration_torl_reference import TorlReferenceConfig
 
 logger = logging.getLogger(__name__)
 
