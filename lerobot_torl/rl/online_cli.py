@@ -3,6 +3,13 @@
     torl-online --env.type=toy_latch --output_dir=outputs/online_toy
     torl-online --env.type=torl_latchbox --stage=latch_lock --variant=torl --output_dir=outputs/latch_torl
     torl-online --env.type=torl_latchbox --output_dir=outputs/latch_torl --resume=true
+    torl-online --robot.type=piper_pika --robot.cameras='{...}' --teleop.type=piper_pika_teleop \
+        --reference_path=<torl_reference checkpoint> --token_encoder_path=<dir> --task="lock the latch" \
+        --stage=latch_lock --output_dir=outputs/latch_robot
+
+Exactly one side: ``--env.type=...`` (sim twin, toy task) or ``--robot.type=...`` + ``--teleop.type=...``
+(LeRobot's robot / teleoperator choice types, as in lerobot-record; the robot side is
+``lerobot_torl.rl.robot_adapter``).
 
 Network sizes come from ``configs/refiners/<stage>.yaml``; learner and schedule defaults are the paper's
 Table 5 (``configs/stage2.yaml``) and can be overridden (``--schedule.total_chunks=2000``).
@@ -18,7 +25,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
+from lerobot.robots import RobotConfig
+from lerobot.teleoperators import TeleoperatorConfig
 
+from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
 from lerobot_torl.rl.config import VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config
 
 
@@ -70,7 +80,23 @@ class LatchboxEnvConfig(OnlineEnvConfig):
 
 @dataclass
 class TorlOnlineConfig:
-    env: OnlineEnvConfig = field(default_factory=ToyLatchEnvConfig)
+    env: OnlineEnvConfig | None = None  # --env.type=toy_latch | torl_latchbox; or the robot below
+    # --- the real rig (instead of --env): LeRobot robot + HIL teleoperator, as lerobot-record takes them ---
+    robot: RobotConfig | None = None  # --robot.type=piper_pika --robot.*
+    teleop: TeleoperatorConfig | None = None  # --teleop.type=piper_pika_teleop --teleop.*
+    reference_path: str | None = None  # robot: trained torl_reference checkpoint (pretrained_model dir)
+    token_encoder_path: str | None = None  # robot: its frozen z_vla token encoder
+    task: str | None = None  # robot: the language instruction the reference was trained with
+    # robot: which chunks are the stage's window. episode = the operator starts each episode at the start of
+    # the window (all chunks refined); keys = the stage's number key opens it; estimator = --estimator_path's
+    # estimator + route gate. None: estimator with --estimator_path, else episode.
+    stage_window: str | None = None
+    estimator_path: str | None = None  # robot: a torl-stage output directory
+    stage_labels: list[str] = field(default_factory=lambda: list(DEFAULT_STAGE_LABELS))  # number key i -> label i
+    fps: int = 20  # robot control rate
+    episode_time_s: float = 30.0  # robot: episode time limit (truncated, bootstrapped)
+    operator_reset: bool = True  # robot: each episode starts after the operator took control and handed it back
+    tare_s: float = 0.0  # robot: tare the pads for this long after connecting (nothing may touch them)
     stage: str = "latch_lock"
     variant: str = "torl"  # torl | rlt | no_wrench_context | no_ic_critic
     refiner_config: str | None = None  # default configs/refiners/<stage>.yaml
@@ -80,7 +106,9 @@ class TorlOnlineConfig:
     resume: bool = False
     seed: int = 0
     device: str = "cpu"
-    eval_episodes: int = 30  # autonomous trials (no interventions) for reference and refiner at the end
+    # Autonomous trials (no interventions) for reference and refiner at the end; None: 30 on an --env, 0 on a
+    # robot (there the takeover key is ignored during scoring: score with the protocol, supervised, instead).
+    eval_episodes: int | None = None
     torch_threads: int = 0  # 0 = torch default
     # Sim only: the collector waits at episode ends for the learner to catch up (UTD stays exact; simulated
     # time does not run meanwhile). Never on a robot: there the learner must not stall control.
@@ -99,6 +127,31 @@ class TorlOnlineConfig:
             raise ValueError(f"--mode={self.mode!r}; expected single, learner or actor")
         if self.variant not in VARIANTS:
             raise ValueError(f"--variant={self.variant!r} is not one of {list(VARIANTS)}")
+        on_robot = self.robot is not None or self.teleop is not None
+        if self.env is not None and on_robot:
+            raise ValueError("give either --env.type=... (sim) or --robot.type=... with --teleop.type=... (real robot), not both")
+        if self.env is None and not on_robot:
+            raise ValueError("nothing to run on: give --env.type=toy_latch|torl_latchbox, or --robot.type=piper_pika "
+                             "with --teleop.type=piper_pika_teleop")
+        if on_robot and (self.robot is None or self.teleop is None):
+            raise ValueError("on a real robot torl-online needs both --robot.type=... and --teleop.type=... (the teleoperator is the human)")
+        if on_robot and self.wait_for_learner:
+            raise ValueError("--wait_for_learner=true is for the sim only: on a robot the collector must never stall the control loop")
+        if self.env is not None and any(v is not None for v in (self.reference_path, self.token_encoder_path, self.estimator_path, self.stage_window)):
+            raise ValueError("--reference_path/--token_encoder_path/--estimator_path/--stage_window are robot flags; with --env "
+                             "use --env.reference_path/--env.token_encoder_path")
+        if self.stage_window not in (None, "episode", "keys", "estimator"):
+            raise ValueError(f"--stage_window={self.stage_window!r}; expected episode, keys or estimator")
+        if self.eval_episodes is None:
+            self.eval_episodes = 0 if on_robot else 30
+
+    def build(self):
+        """(ChunkEnv, ReferenceSide, ContextDims). The learner process of the two-process mode opens no robot."""
+        if self.env is not None:
+            return self.env.build(self.stage)
+        from lerobot_torl.rl.robot_adapter import build_robot
+
+        return build_robot(self, self.stage, connect=self.mode != "learner")
 
 
 def run(cfg: TorlOnlineConfig) -> dict:
@@ -108,14 +161,14 @@ def run(cfg: TorlOnlineConfig) -> dict:
 
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
-    env, reference, dims = cfg.env.build(cfg.stage)
-    refiner = load_refiner_config(cfg.stage, cfg.refiner_config, variant=cfg.variant)
-    refiner = dataclasses.replace(refiner, dims=dims)
     out = Path(cfg.output_dir)
     if cfg.eval_only and not (out / "checkpoints").is_dir():
         raise FileNotFoundError(f"--eval_only=true needs a finished run in --output_dir={out} (no checkpoints/ there)")
-    runner = OnlineRunner(env, reference, refiner, cfg.learner, cfg.schedule, cfg.output_dir, seed=cfg.seed, device=cfg.device, resume=cfg.resume or cfg.eval_only, wait_for_learner=cfg.wait_for_learner)
+    refiner = load_refiner_config(cfg.stage, cfg.refiner_config, variant=cfg.variant)
+    env, reference, dims = cfg.build()
     try:
+        refiner = dataclasses.replace(refiner, dims=dims)
+        runner = OnlineRunner(env, reference, refiner, cfg.learner, cfg.schedule, cfg.output_dir, seed=cfg.seed, device=cfg.device, resume=cfg.resume or cfg.eval_only, wait_for_learner=cfg.wait_for_learner)
         if cfg.mode != "single":
             from lerobot_torl.rl.remote import run_actor, serve_learner
 
@@ -145,6 +198,9 @@ def run(cfg: TorlOnlineConfig) -> dict:
 
 def main(argv: list[str] | None = None) -> dict:
     logging.basicConfig(level=logging.INFO)
+    from lerobot_torl.registry import register_all
+
+    register_all()  # --robot.type=piper_pika, --teleop.type=piper_pika_teleop
     cfg = draccus.parse(config_class=TorlOnlineConfig, args=argv)
     return run(cfg)
 

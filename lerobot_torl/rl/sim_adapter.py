@@ -213,6 +213,25 @@ class TorlReferenceSide:
         )
 
 
+def token_encoder_width(token_encoder_path: str | None, z_vla_dim: int | None = None, flag_prefix: str = "--") -> int:
+    """z_vla's width read from a trained token encoder (the refiner's z_vla comes from it); ``flag_prefix``
+    names the CLI flags in the errors (``--env.`` for the sim, ``--`` on the robot)."""
+    if token_encoder_path is None:
+        raise ValueError(f"{flag_prefix}reference_path needs {flag_prefix}token_encoder_path (the refiner's z_vla comes from the frozen token encoder)")
+    import json
+    from pathlib import Path
+
+    from lerobot_torl.policies.torl_reference.token_encoder import CONFIG_FILE
+
+    encoder_config = Path(token_encoder_path) / CONFIG_FILE
+    if not encoder_config.is_file():
+        raise FileNotFoundError(f"{flag_prefix}token_encoder_path: {encoder_config} not found")
+    width = int(json.loads(encoder_config.read_text())["d_vl"])
+    if z_vla_dim is not None and z_vla_dim != width:
+        raise ValueError(f"{flag_prefix}z_vla_dim={z_vla_dim} but the token encoder at {token_encoder_path} gives z_vla of width {width}; drop the flag")
+    return width
+
+
 def build_latchbox(cfg, stage: str):
     """``--env.type=torl_latchbox``: (ChunkEnv, ReferenceSide, ContextDims)."""
     try:
@@ -223,20 +242,7 @@ def build_latchbox(cfg, stage: str):
         dims = ContextDims(z_vla=cfg.z_vla_dim or 64)
         env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed)
         return env, ScriptedChunkReference(cfg.task, dims, seed=cfg.seed), dims
-    if cfg.token_encoder_path is None:
-        raise ValueError("--env.reference_path needs --env.token_encoder_path (the refiner's z_vla comes from the frozen token encoder)")
-    import json
-    from pathlib import Path
-
-    from lerobot_torl.policies.torl_reference.token_encoder import CONFIG_FILE
-
-    encoder_config = Path(cfg.token_encoder_path) / CONFIG_FILE
-    if not encoder_config.is_file():
-        raise FileNotFoundError(f"--env.token_encoder_path: {encoder_config} not found")
-    width = int(json.loads(encoder_config.read_text())["d_vl"])
-    if cfg.z_vla_dim is not None and cfg.z_vla_dim != width:
-        raise ValueError(f"--env.z_vla_dim={cfg.z_vla_dim} but the token encoder at {cfg.token_encoder_path} gives z_vla of width {width}; drop the flag")
-    dims = ContextDims(z_vla=width)
+    dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path, cfg.z_vla_dim, flag_prefix="--env."))
     env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, obs_type="pixels_agent_pos", image_size=(cfg.image_height, cfg.image_width))
     reference = TorlReferenceSide(cfg.reference_path, dims, env.env.task_description, cfg.token_encoder_path)
     return env, reference, dims

@@ -90,7 +90,7 @@ def _schema_options(cfg, robot) -> schema.SchemaOptions:
     )
 
 
-def _resize(image: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+def resize_image(image: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
     if image.shape[:2] == shape[:2]:
         return image
     import cv2
@@ -147,7 +147,7 @@ class Recorder:
             state=state,
             wrench=np.array([obs[k] for k in schema.WRENCH_NAMES], dtype=np.float32),
             action=np.array([sent[k] for k in schema.ACTION_NAMES], dtype=np.float32),
-            images={cam: _resize(np.asarray(obs[cam]), self.options.image_shape) for cam in self.options.cameras},
+            images={cam: resize_image(np.asarray(obs[cam]), self.options.image_shape) for cam in self.options.cameras},
             taxels=self.robot.driver.observed_taxels() if self.options.include_taxels else None,
             is_intervention=human,
             stage=self._stage(),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from contextlib import contextmanager
 
 _channels = itertools.count()
 
@@ -10,6 +11,23 @@ _channels = itertools.count()
 def new_channel(tag: str = "arm") -> str:
     # piper_sdk keeps one interface object per CAN name for the life of the process: never reuse one.
     return f"torl_test_{tag}_{next(_channels)}"
+
+
+@contextmanager
+def fake_rig():
+    """(follower, leader, gripper): a fake Piper follower and a leader (slightly off its pose) on their own
+    virtual CAN channels and a fake Pika gripper on a pty, closed on exit."""
+    from fake_pika import FakePikaDevice
+    from fake_piper import FakePiper
+
+    devices = [FakePiper(new_channel(), initial_rad=(0.1, 0.5, -0.5, 0.0, 0.2, 0.0))]
+    try:
+        devices.append(FakePiper(new_channel("leader"), initial_rad=(0.11, 0.51, -0.49, 0.0, 0.21, 0.0), leader=True))
+        devices.append(FakePikaDevice("gripper", motor_angle=0.3))
+        yield tuple(devices)
+    finally:
+        for device in devices:
+            device.close()
 
 
 def fake_pads(**kwargs):

@@ -49,3 +49,91 @@ def test_chunk_runs_policy_steps_then_human_takeover_then_success(fake_piper, fa
             env.execute(np.zeros((3, 6)))
     finally:
         env.close()
+
+
+class _CountingRobot:
+    """No hardware: the k-th observation carries wrench k (left.fx) and -k (right.fz), so each history row
+    names the control step it was sampled at."""
+
+    def __init__(self):
+        from types import SimpleNamespace
+
+        self.observations = 0
+        self.is_connected = True
+        self.driver = SimpleNamespace(guard_active=False, refused_stale_steps=0, emergency_stop=lambda: None)
+
+    def get_observation(self):
+        from lerobot_torl.data.schema import WRENCH_NAMES
+
+        obs = {name: 0.0 for name in STATE_NAMES}
+        obs.update({name: 0.0 for name in WRENCH_NAMES})
+        obs["left.fx"], obs["right.fz"] = float(self.observations), -float(self.observations)
+        self.observations += 1
+        return obs
+
+    def send_action(self, action):
+        return dict(action)
+
+    def disconnect(self):
+        pass
+
+
+class _IdleTeleop:
+    is_connected = True
+
+    def get_teleop_events(self):
+        return {"is_intervention": False}
+
+    def get_action(self):
+        raise AssertionError("the human never takes over here")
+
+    def disconnect(self):
+        pass
+
+
+def test_chunk_env_history_is_ten_samples_0p2_s_apart_at_20_hz():
+    from lerobot_torl.robots.chunk_env import PiperPikaChunkEnv
+
+    env = PiperPikaChunkEnv(_CountingRobot(), _IdleTeleop(), stage="latch_lock", fps=20, connect=False)
+    obs = env.reset()
+    assert obs["wrench_history"].shape == (10, 12)
+    assert obs["wrench_history"][:, 0].tolist() == [0.0] * 10  # before 2 s: the episode's first sample repeats
+    assert env.in_window(obs) and env.stage_index(obs) == 2  # window=episode: the declared stage
+    expected_start = {1: [0, 0, 0, 0, 0, 0, 0, 2, 6, 10], 4: [4, 8, 12, 16, 20, 24, 28, 32, 36, 40],
+                      5: [14, 18, 22, 26, 30, 34, 38, 42, 46, 50]}
+    for chunk in range(1, 6):
+        start = obs["agent_pos"]
+        obs, outcome = env.execute(np.repeat(start[None], 10, axis=0))
+        assert not outcome.is_human.any() and len(outcome.executed) == 10
+        t = 10 * chunk  # control steps so far = index of the current observation
+        history = obs["wrench_history"]
+        assert history[-1, 0] == t == obs["wrench"][0]  # the last row is the current wrench
+        # J=10 rows, 4 control steps (0.2 s at 20 Hz) apart, oldest first, clamped at the episode start
+        np.testing.assert_array_equal(history[:, 0], np.maximum(0, t - 36 + 4 * np.arange(10)))
+        np.testing.assert_array_equal(history[:, 8], -history[:, 0])  # right pad's fz, same instants
+        if chunk in expected_start:
+            assert history[:, 0].tolist() == expected_start[chunk]
+    # a new episode starts a new history
+    obs = env.reset()
+    assert np.all(obs["wrench_history"][:, 0] == obs["wrench"][0])
+
+
+def test_chunk_env_keys_window_opens_on_the_stage_number_key():
+    from types import SimpleNamespace
+
+    from lerobot_torl.robots.chunk_env import PiperPikaChunkEnv
+
+    teleop = _IdleTeleop()
+    teleop.core = SimpleNamespace(stage=2, estop_requested=False)  # left over from the previous episode
+    env = PiperPikaChunkEnv(_CountingRobot(), teleop, stage="latch_lock", fps=50, connect=False, window="keys")
+    obs = env.reset()
+    assert teleop.core.stage is None and not env.in_window(obs) and env.stage_index(obs) == 0  # reset clears it
+    teleop.core.stage = 2  # the operator pressed "2" (latch_lock in the default stage labels)
+    obs, _ = env.execute(np.repeat(obs["agent_pos"][None], 10, axis=0))
+    assert env.in_window(obs) and env.stage_index(obs) == 2
+    teleop.core.stage = 0  # "0": back to base
+    obs, _ = env.execute(np.repeat(obs["agent_pos"][None], 10, axis=0))
+    assert not env.in_window(obs)
+    estimator_env = PiperPikaChunkEnv(_CountingRobot(), teleop, stage="latch_lock", fps=50, connect=False, window="estimator")
+    with pytest.raises(RuntimeError, match="estimator"):
+        estimator_env.in_window(estimator_env.reset())

@@ -19,14 +19,10 @@ PADS_FLAG = "--robot.tactile={left: {type: fake, fz: 3.0, stale_after_s: 0.1}, r
 
 @pytest.fixture
 def rig():
-    from robot_fakes import new_channel
+    from robot_fakes import fake_rig
 
-    arm = FakePiper(new_channel(), initial_rad=(0.1, 0.5, -0.5, 0.0, 0.2, 0.0))
-    leader = FakePiper(new_channel("leader"), initial_rad=(0.11, 0.51, -0.49, 0.0, 0.21, 0.0), leader=True)
-    pika = FakePikaDevice("gripper", motor_angle=0.3)
-    yield arm, leader, pika
-    for device in (arm, leader, pika):
-        device.close()
+    with fake_rig() as devices:
+        yield devices
 
 
 def common_flags(arm, leader, pika, root, repo):
