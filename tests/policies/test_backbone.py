@@ -140,3 +140,12 @@ def test_strict_backbone_loading_round_trips_and_fails_loudly(tmp_path):
 
     with pytest.raises(FileNotFoundError, match="--policy.pretrained_backbone"):
         load_pretrained_backbone(target.model, str(tmp_path / "nowhere"))
+
+
+def test_learning_rate_defaults_follow_the_backbone_and_flags_win():
+    # pi05 keeps pi0.5's fine-tuning preset; the small backbone trains from scratch at 20x that.
+    pi05, small = TorlReferenceConfig(backbone="pi05"), TorlReferenceConfig(backbone="small")
+    assert (pi05.get_optimizer_preset().lr, pi05.get_scheduler_preset().decay_lr) == (2.5e-5, 2.5e-6)
+    assert (small.get_optimizer_preset().lr, small.get_scheduler_preset().decay_lr) == (5e-4, 5e-5)
+    explicit = TorlReferenceConfig(backbone="small", optimizer_lr=1e-3, scheduler_decay_lr=1e-6)
+    assert (explicit.get_scheduler_preset().peak_lr, explicit.get_scheduler_preset().decay_lr) == (1e-3, 1e-6)

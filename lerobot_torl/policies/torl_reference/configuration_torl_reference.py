@@ -23,6 +23,8 @@ BACKBONES = ("pi05", "small")
 FUSIONS = ("torl", "ta_vla", "forcevla", "none")
 TOKENIZERS = ("paligemma", "torl_offline")
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
+# (peak, final) learning rate per backbone when --policy.optimizer_lr / --policy.scheduler_decay_lr are not given.
+LEARNING_RATES = {"pi05": (2.5e-5, 2.5e-6), "small": (5e-4, 5e-5)}
 
 
 @PreTrainedConfig.register_subclass("torl_reference")
@@ -83,6 +85,12 @@ class TorlReferenceConfig(PI05Config):
     # Receding horizon: the paper executes K=10 of the H=50 reference steps (0.5 s at 20 Hz).
     n_action_steps: int = 10
 
+    # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone: pi05 keeps pi0.5's
+    # fine-tuning values (2.5e-5 -> 2.5e-6); small trains from scratch and needs ~20x more (5e-4 -> 5e-5): at
+    # pi0.5's values the demo's 1200-step small run ended at action_loss 1.2, at ~5e-4 a latch run reached 0.09.
+    optimizer_lr: float | None = None
+    scheduler_decay_lr: float | None = None
+
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,
@@ -94,6 +102,9 @@ class TorlReferenceConfig(PI05Config):
 
     def __post_init__(self):
         super().__post_init__()
+        peak, final = LEARNING_RATES.get(self.backbone, LEARNING_RATES["pi05"])
+        self.optimizer_lr = peak if self.optimizer_lr is None else self.optimizer_lr
+        self.scheduler_decay_lr = final if self.scheduler_decay_lr is None else self.scheduler_decay_lr
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
