@@ -1,9 +1,13 @@
-"""Stage II speed on this machine: learner updates/s (batch 256, Latch-size networks) and per-query
-latency of the stage estimator and the actor (batch 1, mean of 30 warm calls after 5 warmup calls, as
-the paper's Table 10), each reported as the median over several repeats.
+"""Stage II speed on this machine: learner updates/s (batch 256, Latch-size networks) per variant, precision
+and torch thread count, and per-query latency of the stage estimator and the actor (batch 1, mean of 30 warm
+calls after 5 warmup calls, as the paper's Table 10), each reported as the median over several repeats.
 
-    .venv/bin/python benchmarks/bench_rl.py [--repeats 5] [--updates 20] [--threads 0] [--device cpu]
+    .venv/bin/python benchmarks/bench_rl.py [--repeats 5] [--updates 20] [--threads 1,2] [--variants torl,rlt]
+                                           [--precisions fp32,bf16] [--device cpu]
 
+Precision bf16 is ``LearnerConfig.bf16_matmul`` (bfloat16 autocast in the forward passes); fp32 is the default.
+Latencies use the first thread count. On a CPU shared with other jobs, run it with OMP_WAIT_POLICY=PASSIVE:
+OpenMP's default spin-wait makes 2 threads collapse (to < 1 update/s) whenever another job holds a core.
 Targets (issue 5): >= 50 updates/s (UTD 5 at 2 chunks/s with headroom); estimator + actor <= 3 ms/query.
 """
 
@@ -11,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
 
@@ -23,42 +28,60 @@ from lerobot_torl.rl.learner import Learner, policy_chunk
 from lerobot_torl.rl.synthetic import synthetic_replay
 
 
+def _ints(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--updates", type=int, default=20, help="learner steps per timed repeat")
-    p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    p.add_argument("--threads", type=_ints, default=[1, 2], help="comma-separated torch thread counts (0 = default)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--variant", default="torl")
+    p.add_argument("--variants", default="torl,rlt")
+    p.add_argument("--precisions", default="fp32", help="comma-separated: fp32, bf16")
     p.add_argument("--z_vla", type=int, default=2048)
     args = p.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
     dims = ContextDims(z_vla=args.z_vla)
-    refiner = load_refiner_config("latch_lock", variant=args.variant, dims=dims)
-    learner = Learner(refiner, LearnerConfig(batch_size=256), device=args.device)
     replay = synthetic_replay(dims, episodes=100, seed=0)
-    learner.normalizer.fit({k: replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")})
+    fit = {k: replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")}
     rng = np.random.default_rng(0)
     batches = [replay.sample(256, rng) for _ in range(args.updates)]
-    for b in batches[:3]:
-        learner.step(b)
+    default_threads = torch.get_num_threads()
+
+    def set_threads(n: int) -> int:
+        torch.set_num_threads(n or default_threads)
+        return torch.get_num_threads()
 
     def sync():
         if args.device.startswith("cuda"):
             torch.cuda.synchronize()
 
-    rates = []
-    for _ in range(args.repeats):
-        sync()
-        t0 = time.perf_counter()
-        for b in batches:
-            learner.step(b)
-        sync()
-        rates.append(len(batches) / (time.perf_counter() - t0))
-
-    n_actor = sum(p.numel() for p in learner.actor.parameters())
-    n_critic = sum(p.numel() for p in learner.critics.parameters())
+    updates: dict[str, dict] = {}
+    params: dict[str, dict] = {}
+    learners: dict[str, Learner] = {}
+    for variant in args.variants.split(","):
+        for precision in args.precisions.split(","):
+            refiner = load_refiner_config("latch_lock", variant=variant, dims=dims)
+            learner = Learner(refiner, LearnerConfig(batch_size=256, bf16_matmul=precision == "bf16"), device=args.device)
+            learner.normalizer.fit(fit)
+            learners.setdefault(variant, learner)
+            params[variant] = {"actor": sum(p.numel() for p in learner.actor.parameters()), "critics": sum(p.numel() for p in learner.critics.parameters())}
+            for threads in args.threads:
+                n = set_threads(threads)
+                for b in batches[:3]:
+                    learner.step(b)
+                rates = []
+                for _ in range(args.repeats):
+                    sync()
+                    t0 = time.perf_counter()
+                    for b in batches:
+                        learner.step(b)
+                    sync()
+                    rates.append(len(batches) / (time.perf_counter() - t0))
+                updates[f"{variant}/{precision}/threads={n}"] = {"median": round(statistics.median(rates), 1), "runs": [round(r, 1) for r in rates]}
+    set_threads(args.threads[0])
+    learner = next(iter(learners.values()))  # latency of the first variant's actor
     estimator = StageEstimator(EstimatorConfig(dims=dims)).to(args.device).eval()
     w = estimator.cfg.window
     est_inputs = (
@@ -89,13 +112,11 @@ def main() -> None:
     both_ms = latency(lambda: (estimator.predict(*est_inputs), policy_chunk(learner.actor, learner.normalizer, ctx)))
     result = {
         "device": args.device,
-        "torch_threads": torch.get_num_threads(),
-        "variant": args.variant,
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default"),
         "z_vla": args.z_vla,
-        "actor_params": n_actor,
-        "critic_params": n_critic,
-        "learner_updates_per_s_median": round(statistics.median(rates), 1),
-        "learner_updates_per_s_runs": [round(r, 1) for r in rates],
+        "params": params,
+        "learner_updates_per_s": updates,
+        "latency_torch_threads": torch.get_num_threads(),
         "estimator_ms_per_query": round(est_ms, 3),
         "actor_ms_per_query": round(actor_ms, 3),
         "estimator_plus_actor_ms_per_query": round(both_ms, 3),

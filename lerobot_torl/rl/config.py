@@ -89,6 +89,9 @@ class LearnerConfig:
     actor_lr: float = 3e-4  # [decision]
     critic_lr: float = 3e-4  # [decision]
     grad_clip_norm: float = 40.0  # [decision] as LeRobot's SAC
+    # [decision] bfloat16 autocast for the learner's forward passes (CPU AMX, GPU tensor cores): faster,
+    # ~3 significant digits per matmul; off = exact float32.
+    bf16_matmul: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.gamma <= 1.0:

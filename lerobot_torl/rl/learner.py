@@ -38,8 +38,9 @@ class Learner:
         self.actor = Actor(refiner).to(self.device)
         self.critics = Critics(refiner).to(self.device)
         self.critics_target = copy.deepcopy(self.critics).requires_grad_(False)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=learner.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=learner.critic_lr)
+        # fused: one kernel over all parameters (the per-tensor loop's update rule and state tensors).
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=learner.actor_lr, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=learner.critic_lr, fused=True)
         self.step_count = 0
         self.critic_updates = 0
         self.actor_updates = 0
@@ -67,23 +68,24 @@ class Learner:
     # -- updates -----------------------------------------------------------------------------------
     def critic_update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
-        with torch.no_grad():
-            next_a = self.actor(b["next_groups"])
-            next_q = self.critics_target(b["next_groups"], next_a)
-            y_task = losses.td_target(b["reward"], b["discount"], b["done"], next_q["q_task"].min(dim=0).values)
-            if "q_ic" in next_q:
-                y_ic = losses.q_ic_target(b["reward"], b["discount"], b["done"], next_q["q_ic"].min(dim=0).values, b["boundary"], cfg.c_int)
-        q = self.critics(b["groups"], b["a_data"])
-        q_task = losses.q_task_loss(q["q_task"], y_task)
-        loss = q_task
-        stats = {"q_task": q_task.item(), "q_task_mean": q["q_task"].min(dim=0).values.mean().item()}
-        if "q_ic" in q:
-            q_ic = losses.q_ic_loss(q["q_ic"], y_ic, b["intervention_dominated"])
-            loss = loss + q_ic
-            stats["q_ic"] = q_ic.item()
+        with self._autocast():
+            with torch.no_grad():
+                next_a = self.actor(b["next_groups"])
+                next_q = self.critics_target(b["next_groups"], next_a)
+                y_task = losses.td_target(b["reward"], b["discount"], b["done"], next_q["q_task"].min(dim=0).values)
+                if "q_ic" in next_q:
+                    y_ic = losses.q_ic_target(b["reward"], b["discount"], b["done"], next_q["q_ic"].min(dim=0).values, b["boundary"], cfg.c_int)
+            q = self.critics(b["groups"], b["a_data"])
+            q_task = losses.q_task_loss(q["q_task"], y_task)
+            loss = q_task
+            stats = {"q_task": q_task.item(), "q_task_mean": q["q_task"].min(dim=0).values.mean().item()}
+            if "q_ic" in q:
+                q_ic = losses.q_ic_loss(q["q_ic"], y_ic, b["intervention_dominated"])
+                loss = loss + q_ic
+                stats["q_ic"] = q_ic.item()
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.critics.parameters(), cfg.grad_clip_norm)
+        torch.nn.utils.clip_grad_norm_(self.critics.parameters(), cfg.grad_clip_norm, foreach=True)
         self.critic_optimizer.step()
         ema_update(self.critics_target, self.critics, cfg.tau)
         self.critic_updates += 1
@@ -91,29 +93,37 @@ class Learner:
 
     def actor_update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
-        a_phi = self.actor(b["groups"])
-        with torch.no_grad():
-            features = self.critics.encode(b["groups"])  # the actor's gradient flows only through A_phi
-            q_ref = self.critics.heads(features, b["a_ref"]) if self.refiner_cfg.use_ic_critic else None
-        q_actor = self.critics.heads(features, a_phi)
-        a_bar = losses.behaviour_target(b["a_data"], b["a_ref"], b["intervention_dominated"], self.refiner_cfg.bc_toward_reference_only)
-        loss, stats = losses.actor_loss(
-            q_actor["q_task"],
-            a_phi,
-            a_bar,
-            b["step_valid"],
-            beta=cfg.beta,
-            lambda_ic=cfg.lambda_ic,
-            q_ic_actor=q_actor.get("q_ic"),
-            q_ic_ref=None if q_ref is None else q_ref["q_ic"],
-        )
+        with self._autocast():
+            a_phi = self.actor(b["groups"])
+            with torch.no_grad():
+                features = self.critics.encode(b["groups"])
+                projected = self.critics.project_features(features)  # shared by the A_ref and A_phi passes
+                q_ref = self.critics.heads(features, b["a_ref"], ("q_ic",), projected=projected) if self.refiner_cfg.use_ic_critic else None
+            # The actor's gradient flows only through A_phi: critic features and weights enter detached.
+            q_actor = self.critics.heads(features, a_phi, frozen=True, projected=projected)
+            a_bar = losses.behaviour_target(b["a_data"], b["a_ref"], b["intervention_dominated"], self.refiner_cfg.bc_toward_reference_only)
+            loss, stats = losses.actor_loss(
+                q_actor["q_task"],
+                a_phi,
+                a_bar,
+                b["step_valid"],
+                beta=cfg.beta,
+                lambda_ic=cfg.lambda_ic,
+                q_ic_actor=q_actor.get("q_ic"),
+                q_ic_ref=None if q_ref is None else q_ref["q_ic"],
+            )
         self.actor_optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip_norm)
+        torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip_norm, foreach=True)
         self.actor_optimizer.step()
         self.actor_updates += 1
         stats["actor_loss"] = loss.detach()
         return {k: float(v) for k, v in stats.items()}
+
+    def _autocast(self) -> torch.autocast:
+        """bfloat16 matmuls in the forward passes when ``bf16_matmul`` is set (weights, Adam state and
+        gradients stay float32); autocast is thread-local, so the collector's acting is unaffected."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16_matmul)
 
     def step(self, rows: dict[str, np.ndarray]) -> dict[str, float]:
         """One learner step on one sampled batch: critic always, actor every ``actor_update_every``."""
@@ -180,7 +190,9 @@ class Learner:
         learner.load_weights(ckpt_dir)
         opt_tensors = load_file(str(ckpt_dir / "optimizer.safetensors"))
         for name, opt in (("actor_optimizer", learner.actor_optimizer), ("critic_optimizer", learner.critic_optimizer)):
-            opt.load_state_dict(_unflatten_optimizer(opt_tensors, state["optimizer_param_groups"][name], name))
+            # Checkpoints from before the fused optimiser say fused=None; the update rule is the same.
+            groups = [{**group, "fused": True, "foreach": None} for group in state["optimizer_param_groups"][name]]
+            opt.load_state_dict(_unflatten_optimizer(opt_tensors, groups, name))
         learner.step_count = state["step_count"]
         learner.critic_updates = state["critic_updates"]
         learner.actor_updates = state["actor_updates"]

@@ -80,6 +80,8 @@ class Actor(nn.Module):
 
 
 class EnsembleLinear(nn.Module):
+    """``members`` independent Linear layers run as one batched matmul: (E, B, in) -> (E, B, out)."""
+
     def __init__(self, members: int, in_dim: int, out_dim: int):
         super().__init__()
         self.weight = nn.Parameter(torch.empty(members, in_dim, out_dim))
@@ -88,8 +90,9 @@ class EnsembleLinear(nn.Module):
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (E, B, in) -> (E, B, out)
-        return torch.baddbmm(self.bias, x, self.weight)
+    def forward(self, x: torch.Tensor, members: slice = slice(None), frozen: bool = False) -> torch.Tensor:
+        weight, bias = _member_params(self, members, frozen)
+        return torch.baddbmm(bias, x, weight)
 
 
 class EnsembleLayerNorm(nn.Module):
@@ -98,14 +101,26 @@ class EnsembleLayerNorm(nn.Module):
         self.weight = nn.Parameter(torch.ones(members, 1, width))
         self.bias = nn.Parameter(torch.zeros(members, 1, width))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return nn.functional.layer_norm(x, x.shape[-1:]) * self.weight + self.bias
+    def forward(self, x: torch.Tensor, members: slice = slice(None), frozen: bool = False) -> torch.Tensor:
+        weight, bias = _member_params(self, members, frozen)
+        return torch.addcmul(bias, nn.functional.layer_norm(x, x.shape[-1:]), weight)
+
+
+def _member_params(module: nn.Module, members: slice, frozen: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ensemble members' (weight, bias); ``frozen`` detaches them so gradients reach only the input."""
+    weight, bias = module.weight, module.bias
+    if members != slice(None):  # a sliced parameter costs a full-size zero-filled gradient in backward
+        weight, bias = weight[members], bias[members]
+    return (weight.detach(), bias.detach()) if frozen else (weight, bias)
 
 
 class Critics(nn.Module):
     """Q_task pair and (if the variant has it) Q_ic pair on a shared context encoder.
 
     ``forward`` returns a dict ``{"q_task": (2, B), "q_ic": (2, B)}``; report values as the min over a pair.
+    The first head layer sees [features, chunk]; its weight is split by rows into a context half and a chunk
+    half, so callers scoring several chunks on the same contexts can project the features once
+    (``project_features``) and pass the result to ``heads``.
     """
 
     def __init__(self, cfg: RefinerConfig):
@@ -125,12 +140,42 @@ class Critics(nn.Module):
     def encode(self, groups: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.encoder(groups)
 
-    def heads(self, features: torch.Tensor, chunk_n: torch.Tensor) -> dict[str, torch.Tensor]:
-        x = torch.cat([features, chunk_n.flatten(1)], dim=-1).unsqueeze(0).expand(self.members, -1, -1)
-        for layer, norm in zip(self.layers, self.norms):
-            x = nn.functional.silu(norm(layer(x)))
-        q = self.out(x).squeeze(-1)  # (members, B)
-        return {name: q[2 * i : 2 * i + 2] for i, name in enumerate(self.heads_names)}
+    def project_features(self, features: torch.Tensor) -> torch.Tensor:
+        """Context half of the first head layer plus its bias, for every member: (E, B, hidden)."""
+        first = self.layers[0]
+        return torch.baddbmm(first.bias, features.expand(self.members, -1, -1), first.weight[:, : features.shape[-1]])
+
+    def heads(
+        self,
+        features: torch.Tensor,
+        chunk_n: torch.Tensor,
+        names: tuple[str, ...] | None = None,
+        *,
+        frozen: bool = False,
+        projected: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Q of ``chunk_n`` (B, K, 7) on contexts with ``features``, for the heads ``names`` (default all).
+
+        frozen: the critic weights enter detached (the actor's view: gradient reaches only ``chunk_n``).
+        projected: ``project_features(features)`` computed once and shared between calls.
+        """
+        names = self.heads_names if names is None else names
+        first = self.heads_names.index(names[0])
+        if names != self.heads_names[first : first + len(names)]:
+            raise ValueError(f"heads {names} must be a contiguous run of {self.heads_names}")
+        n = 2 * len(names)
+        members = slice(None) if n == self.members else slice(2 * first, 2 * first + n)
+        if projected is None:
+            x = self.layers[0](torch.cat([features, chunk_n.flatten(1)], dim=-1).expand(n, -1, -1), members, frozen)
+        else:
+            weight = self.layers[0].weight[members, features.shape[-1] :]
+            weight = weight.detach() if frozen else weight
+            x = torch.baddbmm(projected[members], chunk_n.flatten(1).expand(n, -1, -1), weight)
+        x = nn.functional.silu(self.norms[0](x, members, frozen))
+        for layer, norm in zip(self.layers[1:], self.norms[1:]):
+            x = nn.functional.silu(norm(layer(x, members, frozen), members, frozen))
+        q = self.out(x, members, frozen).squeeze(-1)  # (members, B)
+        return {name: q[2 * i : 2 * i + 2] for i, name in enumerate(names)}
 
     def forward(self, groups: dict[str, torch.Tensor], chunk_n: torch.Tensor) -> dict[str, torch.Tensor]:
         return self.heads(self.encode(groups), chunk_n)
@@ -138,6 +183,5 @@ class Critics(nn.Module):
 
 @torch.no_grad()
 def ema_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """target <- (1 - tau) * target + tau * source, parameter by parameter."""
-    for t, s in zip(target.parameters(), source.parameters()):
-        t.lerp_(s, tau)
+    """target <- (1 - tau) * target + tau * source, every parameter in one foreach call."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)

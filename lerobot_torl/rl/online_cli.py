@@ -21,15 +21,21 @@ import abc
 import dataclasses
 import json
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import draccus
-from lerobot.robots import RobotConfig
-from lerobot.teleoperators import TeleoperatorConfig
+# The learner thread shares the CPU with the collector: with OpenMP's default spin-wait a multi-threaded
+# learner fell below 1 update/s whenever another thread held a core (docs/online.md, Speed). libgomp reads
+# this once, when torch loads, so it is set before anything below imports torch; an explicit value wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
-from lerobot_torl.rl.config import VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config
+import draccus  # noqa: E402
+from lerobot.robots import RobotConfig  # noqa: E402
+from lerobot.teleoperators import TeleoperatorConfig  # noqa: E402
+
+from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS  # noqa: E402
+from lerobot_torl.rl.config import VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config  # noqa: E402
 
 
 @dataclass

@@ -1,4 +1,5 @@
 import copy
+import json
 
 import numpy as np
 import pytest
@@ -109,12 +110,17 @@ def test_actor_outputs_full_chunk_and_act_returns_absolute(rng, learner_cfg):
     torch.testing.assert_close(chunk, a_n * learner.normalizer.delta_std + ctx["proprio"][:, None])
 
 
-def test_checkpoint_roundtrip_and_resume_state(tmp_path, rng, learner_cfg):
-    learner = Learner(small_refiner(), learner_cfg)
+def trained_learner(rng, cfg: LearnerConfig, steps: int) -> tuple[Learner, ChunkReplay]:
+    learner = Learner(small_refiner(), cfg)
     replay = filled_replay(rng)
     learner.normalizer.fit({k: replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")})
-    for _ in range(4):
+    for _ in range(steps):
         learner.step(replay.sample(16, rng))
+    return learner, replay
+
+
+def test_checkpoint_roundtrip_and_resume_state(tmp_path, rng, learner_cfg):
+    learner, replay = trained_learner(rng, learner_cfg, steps=4)
     learner.save_checkpoint(tmp_path / "ckpt", extra_state={"chunks_collected": 7})
     restored = Learner.from_checkpoint(tmp_path / "ckpt")
     assert (restored.step_count, restored.actor_updates, restored.critic_updates) == (4, 2, 4)
@@ -133,6 +139,41 @@ def test_checkpoint_roundtrip_and_resume_state(tmp_path, rng, learner_cfg):
         torch.testing.assert_close(a, b)
     actor, normalizer, cfg = load_actor(tmp_path / "ckpt")
     assert cfg.variant == "torl" and normalizer.fitted
+
+
+def test_checkpoint_from_unfused_optimizer_resumes_fused_with_identical_update(tmp_path, rng, learner_cfg):
+    learner, replay = trained_learner(rng, learner_cfg, steps=2)
+    learner.save_checkpoint(tmp_path / "ckpt")
+    state_path = tmp_path / "ckpt" / "learner_state.json"
+    state = json.loads(state_path.read_text())
+    for groups in state["optimizer_param_groups"].values():  # as written before the optimisers were fused
+        for group in groups:
+            group["fused"] = None
+    state_path.write_text(json.dumps(state))
+    restored = Learner.from_checkpoint(tmp_path / "ckpt")
+    assert all(g["fused"] for opt in (restored.actor_optimizer, restored.critic_optimizer) for g in opt.param_groups)
+    batch = replay.sample(16, np.random.default_rng(5))
+    learner.step(batch)
+    restored.step(batch)
+    for a, b in zip([*learner.critics.parameters(), *learner.actor.parameters()], [*restored.critics.parameters(), *restored.actor.parameters()]):
+        torch.testing.assert_close(a, b)
+
+
+def test_bf16_matmul_learner_tracks_the_float32_one(rng):
+    replay = filled_replay(rng)
+    fit = {k: replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")}
+    runs = []
+    for bf16 in (False, True):
+        learner = Learner(small_refiner(), LearnerConfig(batch_size=16, bf16_matmul=bf16))
+        learner.normalizer.fit(fit)
+        batch_rng = np.random.default_rng(3)
+        runs.append([learner.step(replay.sample(16, batch_rng)) for _ in range(2)])
+        assert all(p.dtype == torch.float32 for p in [*learner.critics.parameters(), *learner.actor.parameters()])
+    for fp32, bf16 in zip(*runs):
+        assert fp32.keys() == bf16.keys()
+        for key in ("q_task", "q_ic", "bc_term"):
+            if key in fp32:
+                assert bf16[key] == pytest.approx(fp32[key], rel=0.05, abs=1e-3), key
 
 
 def test_failed_checkpoint_save_keeps_previous(tmp_path, rng, learner_cfg, monkeypatch):
