@@ -121,7 +121,7 @@ def run_trial(env, actor, task: str, seed: int, max_steps: int) -> TrialResult:
         observation, _, terminated, truncated, info = env.step(action)
         steps += 1
         success, failure = bool(info.get("is_success")), info.get("failure")
-        max_force = max(max_force, float(info.get("max_normal_force", 0.0)))
+        max_force = max(max_force, float(info.get("max_fingertip_force", 0.0)))  # the twin's info key (N)
         if terminated or truncated:
             break
     return TrialResult(task, seed, success and failure is None, failure, steps, steps / schema.FPS, max_force,

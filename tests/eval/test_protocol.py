@@ -57,6 +57,8 @@ def test_protocol_scores_the_scripted_expert_on_the_sim_twin():
     assert [t.seed for t in latch.trials] == split.seeds("latch")
     assert latch.successes >= 2, [(t.success, t.failure) for t in latch.trials]
     assert all(t.steps > 20 and np.isfinite(t.max_normal_force) for t in latch.trials)
+    # the expert grips the bar at ~8 N: the recorded peak pad force must see it (it read a missing info key, always 0)
+    assert all(t.max_normal_force > 2.0 for t in latch.trials if t.success), [t.max_normal_force for t in latch.trials]
 
 
 def test_newest_learner_checkpoint_is_found_in_a_torl_online_run(tmp_path):
