@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import time
@@ -61,8 +62,11 @@ METHOD_NAMES = {"none": "pi0.5 (fusion=none)", "torl": "TORL-VLA w/o RL (fusion=
 def build_pipeline(preset: Preset, out: Path) -> Pipeline:
     data, train, evals = out / "data", out / "train", out / "eval"
     h, w = preset.image_size
+    # OMP_WAIT_POLICY: with OpenMP's default spin-wait a 2-thread torch process sharing the 2 cores with
+    # anything else busy runs ~15x slower (lerobot-train measured 3.4 s per step instead of 0.07).
     pipeline = Pipeline(out, env={"HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "WANDB_MODE": "disabled",
-                                  "HF_LEROBOT_HOME": str(out / "lerobot_home"), "TOKENIZERS_PARALLELISM": "false"})
+                                  "HF_LEROBOT_HOME": str(out / "lerobot_home"), "TOKENIZERS_PARALLELISM": "false",
+                                  "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE")})
     record = [python_cli("torl-sim", "record", "--task", task, "--episodes", preset.episodes_per_task,
                          "--out", data / task, "--image-size", h, w, "--no-videos",
                          "--seed", 1000 * i, "--repo-id", f"local/demo_{task}", "--overwrite")

@@ -9,5 +9,7 @@ export HF_HOME="$scratch/hf" HF_LEROBOT_HOME="$scratch/lerobot" XDG_CACHE_HOME="
        HF_LEROBOT_CALIBRATION="$scratch/calibration" MPLCONFIGDIR="$scratch/mpl" \
        HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1 TRANSFORMERS_OFFLINE=1 MUJOCO_GL=egl \
        PYOPENGL_PLATFORM=egl WANDB_MODE=disabled TOKENIZERS_PARALLELISM=false
+# OpenMP's default spin-wait slows a multi-threaded torch process ~15x when the other core is busy (docs/online.md).
+export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"
 cd "$root"
 exec "$root/.venv/bin/python" -m pytest "$@"
