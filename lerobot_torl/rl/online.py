@@ -43,6 +43,7 @@ from lerobot_torl.rl.replay import ChunkRecord, ChunkReplay
 
 logger = logging.getLogger(__name__)
 
+TRAINING_PHASES = ("warmup", "online")
 EPISODE_COLUMNS = ("episode", "phase", "learner_step", "actor_version", "chunks", "steps", "human_steps", "human_step_ratio", "interventions", "intervention_free", "success", "wall_s")
 
 
@@ -176,6 +177,8 @@ class OnlineRunner:
             self.learner = Learner(refiner, learner_cfg, device=device, seed=seed)
         self.snapshot = ActorSnapshot(self.learner.actor, self.learner.normalizer, self.learner.step_count)
         self.stats: list[EpisodeStats] = self._read_episode_log()
+        if hasattr(self.env, "training_episodes"):  # sim envs: continue the sequence of training scenes
+            self.env.training_episodes = sum(s.phase in TRAINING_PHASES for s in self.stats)
 
     # -- bookkeeping ---------------------------------------------------------------------------------
     def last_checkpoint(self) -> Path | None:
@@ -375,7 +378,12 @@ class OnlineRunner:
         """Autonomous trials: no interventions, no updates, nothing stored."""
         self.snapshot.publish(self.learner.actor, self.learner.step_count)
         phase = "eval_refiner" if use_actor else "eval_reference"
-        results = [self.run_episode(phase, use_actor=use_actor, allow_intervention=False, store=False, seed=seed0 + i) for i in range(episodes)]
+        results = []
+        for seed in range(seed0, seed0 + episodes):
+            # The reference samples its flow-matching noise from torch's global generator: seeding it per trial
+            # makes a trial's score depend on the policy and the scene only (it varied 0-2/30 between runs).
+            torch.manual_seed(seed)
+            results.append(self.run_episode(phase, use_actor=use_actor, allow_intervention=False, store=False, seed=seed))
         successes = sum(r.success for r in results)
         return {"trials": episodes, "successes": successes, "success_rate": successes / max(episodes, 1)}
 
@@ -397,7 +405,7 @@ def plot_learning_curve(stats: list[EpisodeStats], path: str | Path, window: int
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    train = [s for s in stats if s.phase in ("warmup", "online")]
+    train = [s for s in stats if s.phase in TRAINING_PHASES]
     x = np.arange(len(train))
     roll = lambda v: np.convolve(v, np.ones(window) / window, mode="valid") if len(v) >= window else np.asarray(v, float)  # noqa: E731
     fig, ax = plt.subplots(1, 4, figsize=(18, 3.5))
@@ -437,7 +445,7 @@ def plot_comparison(runs: dict[str, str | Path], path: str | Path, window: int =
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
     for name, run_dir in runs.items():
-        train = [s for s in read_episode_log(run_dir) if s.phase in ("warmup", "online")]
+        train = [s for s in read_episode_log(run_dir) if s.phase in TRAINING_PHASES]
         for a, key in ((ax[0], "success"), (ax[1], "human_step_ratio")):
             v = np.array([float(getattr(s, key)) for s in train])
             r = np.convolve(v, np.ones(window) / window, mode="valid") if len(v) >= window else v

@@ -64,14 +64,17 @@ class LatchboxChunkEnv:
         self.max_steps = EPISODE_STEPS[task]
         self.history = WrenchHistory(dims)
         self._seed = seed
-        self._episodes = 0
+        # Training scenes drawn so far (resets without an explicit seed); OnlineRunner restores it on resume so
+        # a resumed run goes on to new scenes instead of replaying the first ones.
+        self.training_episodes = 0
 
     def _pack(self, obs: dict, info: dict) -> dict:
         return {**obs, "info": info, "wrench_history": self.history.array()}
 
     def reset(self, seed: int | None = None) -> dict:
-        seed = self._seed * 100_003 + self._episodes if seed is None else seed
-        self._episodes += 1
+        if seed is None:
+            seed = self._seed * 100_003 + self.training_episodes
+            self.training_episodes += 1
         obs, info = self.env.reset(seed=seed)
         self.supervisor.reset(seed=seed)
         self.history.reset(obs["wrench"])

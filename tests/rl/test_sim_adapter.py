@@ -44,3 +44,38 @@ def test_online_runner_on_the_sim_twin_stores_from_the_contact_window(tmp_path):
         first = runner.replay.rows(rows[:1])
         assert first["stage"][0] == DEFAULT_STAGE_LABELS.index("latch_lock")  # storing starts inside the window
     env.close()
+
+
+def test_a_resumed_run_draws_new_training_scenes_and_scored_trials_keep_their_seed(tmp_path):
+    env = LatchboxChunkEnv(dims=DIMS, seed=5)
+    scenes = [env.reset()["environment_state"].copy() for _ in range(3)]  # object poses, latch angle
+    env.reset(seed=10_000)  # an explicitly seeded (scored) trial is not a training scene
+    assert env.training_episodes == 3
+    later = LatchboxChunkEnv(dims=DIMS, seed=5)
+    later.training_episodes = 2
+    np.testing.assert_array_equal(later.reset()["environment_state"], scenes[2])
+    assert not np.array_equal(scenes[0], scenes[1])
+    later.close()
+
+    reference = ScriptedChunkReference("latch", DIMS, seed=0)
+    refiner = RefinerConfig(dims=DIMS, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
+    schedule = ScheduleConfig(warmup_chunks=10, warmup_updates=4, snapshot_every=5, checkpoint_every=50, total_chunks=3)
+    first = OnlineRunner(env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False, wait_for_learner=True)
+    first.train()
+    trained = sum(s.phase in ("warmup", "online") for s in first.stats)
+    assert trained >= 2
+    env.training_episodes = 0  # what a fresh process would start from
+    resumed = OnlineRunner(env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False, resume=True)
+    assert env.training_episodes == trained
+
+    import torch
+
+    draws = []  # what a sampling reference would draw from torch's global generator at the start of a trial
+    reset = reference.reset
+    reference.reset = lambda: (draws.append(float(torch.rand(()))), reset())[1]
+    resumed.evaluate(2, use_actor=False)
+    first_draws, draws[:] = list(draws), []
+    torch.rand(5)  # whatever ran in between
+    resumed.evaluate(2, use_actor=False)
+    assert draws == first_draws and draws[0] != draws[1]  # reseeded per scored trial, by the trial's seed
+    env.close()
