@@ -46,7 +46,7 @@ class Preset:
 
 
 PRESETS = {
-    # Sized for ~35 minutes on the 2-core CPU box: lerobot-train runs ~3 steps/s at batch 8 there (PNG decoding of
+    # Sized for 35-60 minutes on the 2-core CPU box (61 min in the committed run, beside the test suite): lerobot-train runs ~3 steps/s at batch 8 there (PNG decoding of
     # three cameras dominates), the learner ~11 updates/s, the sim with three cameras ~30 ms per step.
     "default": Preset("default", episodes_per_task=12, image_size=(48, 64), train_steps=1200, batch_size=8,
                       token_encoder_steps=300, stage_epochs=30, online_warmup_chunks=100, online_warmup_updates=600,
