@@ -46,8 +46,9 @@ class Preset:
 
 
 PRESETS = {
-    # Sized for 35-60 minutes on the 2-core CPU box (61 min in the committed run, beside the test suite): lerobot-train runs ~3 steps/s at batch 8 there (PNG decoding of
-    # three cameras dominates), the learner ~11 updates/s, the sim with three cameras ~30 ms per step.
+    # Sized for 35-60 minutes on the 2-core CPU box (61 min in the committed run, beside the test suite):
+    # lerobot-train runs ~3 steps/s at batch 8 there (PNG decoding of three cameras dominates), the learner
+    # ~11 updates/s, the sim with three cameras ~30 ms per step.
     "default": Preset("default", episodes_per_task=12, image_size=(48, 64), train_steps=1200, batch_size=8,
                       token_encoder_steps=300, stage_epochs=30, online_warmup_chunks=100, online_warmup_updates=600,
                       online_total_chunks=300, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),

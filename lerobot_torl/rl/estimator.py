@@ -9,9 +9,6 @@ chunk -> label + confidence (softmax max). Trained with cross-entropy on per-chu
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -20,6 +17,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from lerobot_torl.data.io import staged_output
 from lerobot_torl.rl.config import ContextDims, EstimatorConfig
 
 
@@ -177,19 +175,12 @@ def split_episodes(episodes: np.ndarray, held_out_fraction: float, seed: int = 0
 
 def save_estimator(model: StageEstimator, out_dir: str | Path, metrics: dict | None = None) -> Path:
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    try:
+    with staged_output(out_dir, overwrite=True) as staging:  # a crash mid-write keeps the previous estimator
+        staging.mkdir()
         save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(staging / "model.safetensors"))
         (staging / "config.json").write_text(json.dumps(asdict(model.cfg), indent=1))
         if metrics is not None:
             (staging / "metrics.json").write_text(json.dumps(metrics, indent=1))
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        os.replace(staging, out_dir)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return out_dir
 
 

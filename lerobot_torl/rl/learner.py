@@ -10,15 +10,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from lerobot_torl.data.io import staged_output
 from lerobot_torl.rl import losses
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
 from lerobot_torl.rl.context import CONTEXT_FIELDS, ContextNormalizer
@@ -148,9 +146,8 @@ class Learner:
     # -- checkpoints -------------------------------------------------------------------------------
     def save_checkpoint(self, out_dir: str | Path, extra_state: dict | None = None) -> Path:
         out_dir = Path(out_dir)
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-        try:
+        with staged_output(out_dir, overwrite=True) as staging:  # a crash mid-write keeps the previous checkpoint
+            staging.mkdir()
             save_file(_prefixed({"actor": self.actor, "critics": self.critics, "critics_target": self.critics_target, "normalizer": self.normalizer}), str(staging / "model.safetensors"))
             opt_tensors, opt_groups = {}, {}
             for name, opt in (("actor_optimizer", self.actor_optimizer), ("critic_optimizer", self.critic_optimizer)):
@@ -169,16 +166,6 @@ class Learner:
                 "extra": extra_state or {},
             }
             (staging / "learner_state.json").write_text(json.dumps(state, indent=1))
-            if out_dir.exists():
-                trash = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
-                os.replace(out_dir, trash / "old")
-                os.replace(staging, out_dir)
-                shutil.rmtree(trash, ignore_errors=True)
-            else:
-                os.replace(staging, out_dir)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
         return out_dir
 
     @classmethod

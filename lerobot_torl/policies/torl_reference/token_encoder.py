@@ -12,9 +12,6 @@ a temp dir and renamed into place.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -82,21 +79,13 @@ class VLATokenEncoder(nn.Module):
     def save(self, directory: str | Path) -> Path:
         from safetensors.torch import save_file
 
+        from lerobot_torl.data.io import staged_output
+
         directory = Path(directory)
-        directory.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{directory.name}.tmp-", dir=directory.parent))
-        try:
+        with staged_output(directory, overwrite=True) as staging:
+            staging.mkdir()
             save_file({k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}, str(staging / WEIGHTS_FILE))
             (staging / CONFIG_FILE).write_text(json.dumps(asdict(self.config), indent=2) + "\n")
-            if directory.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{directory.name}.old-", dir=directory.parent))
-                os.replace(directory, old / "old")
-                os.replace(staging, directory)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(staging, directory)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
         return directory
 
     @classmethod
