@@ -317,6 +317,8 @@ class ScriptedExpert:
         approach = grip_point - 0.05 * grasp_rotation(yaw)[:, 2]
         if not self._holding(bar, radius=0.02):
             self.phase = "latch/approach"
+            if self._opening < 0.02:  # taking over a gripper shut beside the bar: open before moving away
+                yield from self.set_opening(0.028, steps=2)
             yield from self.clear_up(yaw)
             yield from self.move(approach, yaw, opening=0.028, tol=0.0015)
             yield from self.move(grip_point, yaw, speed=0.05, tol=0.002, track=True)

@@ -78,6 +78,7 @@ class SceneLayout:
     latch_lever_length: float = 0.07
     latch_bar_offset: float = 0.015  # bar height above the lever plate (posts)
     latch_bar_radius: float = 0.005
+    latch_bar_half_length: float = 0.019  # along the hinge axis
     egg_start: tuple[float, float] = (0.22, -0.20)
     egg_holder: tuple[float, float] = (0.31, -0.16)
     egg_radii: tuple[float, float, float] = (0.021, 0.021, 0.028)
@@ -297,7 +298,7 @@ def _add_scene(spec: mujoco.MjSpec, layout: SceneLayout) -> None:
                        size=[0.003, 0.008, 0.003], pos=[x, -length - 0.004, bar_z / 2 + 0.003],
                        quat=[math.cos(-0.55), math.sin(-0.55), 0, 0], contype=0,
                        conaffinity=0, mass=0.002, rgba=[0.75, 0.75, 0.2, 1])
-    lever.add_geom(name="latch_bar", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[layout.latch_bar_radius, 0.019, 0],
+    lever.add_geom(name="latch_bar", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[layout.latch_bar_radius, layout.latch_bar_half_length, 0],
                    pos=[0, bar_y, bar_z], quat=[math.cos(math.pi / 4), 0, math.sin(math.pi / 4), 0],
                    contype=LATCH, conaffinity=GRIPPER, mass=0.005, rgba=[0.9, 0.3, 0.2, 1],
                    friction=[1.0, 0.005, 1e-4], condim=4)

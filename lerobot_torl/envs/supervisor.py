@@ -2,9 +2,11 @@
 
 It watches a running policy and takes over (control source = human) when failure looks imminent — a
 fingertip force near the limit of the current object, an object held misaligned over its goal, a stalled
-stage, or a wild action — after a realistic reaction delay; the scripted expert then recovers from the
-current state and control is handed back once its subtask is done and the alarm has stayed clear for a
-while (or after ``max_intervention_steps``).
+stage, a wild action, or on the latch the moments an operator sees a grasp going wrong before the task's
+failure detector can (closing beside the bar, a finger instead of the pads on it, a gripper shut on nothing,
+holding the bar without flipping it) — after a realistic reaction delay; the scripted expert then recovers
+from the current state and control is handed back once its subtask is done and the alarm has stayed clear
+for a while (or after ``max_intervention_steps``).
 
     supervisor = ScriptedSupervisor("egg", seed=0)
     obs, info = env.reset(seed=0); supervisor.reset(seed=0)
@@ -22,7 +24,7 @@ import numpy as np
 
 from lerobot_torl.envs.expert import IDX, Imperfection, ScriptedExpert
 from lerobot_torl.envs.model import SceneLayout
-
+from lerobot_torl.envs.physics import LatchDetent
 
 @dataclass(frozen=True)
 class SupervisorConfig:
@@ -35,6 +37,15 @@ class SupervisorConfig:
     miss_probability: float = 0.05  # chance an alarm goes unnoticed (re-checked every step)
     calm_steps_to_hand_back: tuple[int, int] = (5, 15)  # clear steps after the subtask is done before handing back
     max_intervention_steps: int = 300
+    # Latch precursors. Its failures (missed_latch, slip_during_flip, missed_locking_edge) are declared the step
+    # the gripper shuts beside the bar or lets go of it, faster than any reaction delay; an operator reacts
+    # to what comes before. ``latch_precursors=False`` gives the supervisor of the runs made before them.
+    latch_precursors: bool = True
+    bar_grasp_tolerance: float = 0.008  # m of tool offset across the bar beyond which closing misses it
+    closing_opening: float = 0.018  # m; a commanded opening below this near the bar is a grasp under way
+    off_bar_contact_steps: int = 3  # steps of pad contact with the tool off the bar (a fingertip on it)
+    flip_patience_steps: int = 30  # steps holding the bar (1.5 s) without turning it flip_progress toward shut
+    flip_progress: float = 0.1  # rad
     imperfection: Imperfection = field(default_factory=Imperfection)
 
 
@@ -60,6 +71,9 @@ class ScriptedSupervisor:
         self._last_tcp = None
         self._last_stage = None
         self.interventions = 0
+        self._off_bar_contact = 0
+        self._hold_steps = 0
+        self._hold_start_angle = None
 
     # ------------------------------------------------------------------ monitors
     def check(self, obs: dict, info: dict, policy_action: np.ndarray) -> str | None:
@@ -75,6 +89,11 @@ class ScriptedSupervisor:
         if np.max(np.abs(np.asarray(policy_action, float)[:6] - state[:6])) > cfg.max_action_jump:
             return "action_jump"
         env = np.asarray(obs["environment_state"], float)
+        tcp = self.expert.kin.forward(state[:6])[0]
+        if subtask == "latch" and cfg.latch_precursors:
+            alarm = self._latch_alarm(obs, env, tcp, np.asarray(policy_action, float))
+            if alarm is not None:
+                return alarm
         if subtask == "coffee_cup" and normal > 1.0:
             cup = env[[IDX["cup.x"], IDX["cup.y"], IDX["cup.z"]]]
             seat = env[[IDX["cup_holder.x"], IDX["cup_holder.y"], IDX["cup_holder.z"]]]
@@ -89,7 +108,6 @@ class ScriptedSupervisor:
             offset = np.linalg.norm(egg[:2] - seat[:2])
             if offset < 0.05 and egg[2] < seat[2] + 0.02 and offset > cfg.misalignment_tolerance:
                 return "misalignment"
-        tcp = self.expert.kin.forward(state[:6])[0]
         stage = (info.get("stage"), subtask)
         moved = self._last_tcp is None or np.linalg.norm(tcp - self._last_tcp) > 0.01
         if moved or stage != self._last_stage:
@@ -100,12 +118,52 @@ class ScriptedSupervisor:
                 return "stall"
         return None
 
+    def _latch_alarm(self, obs: dict, env: np.ndarray, tcp: np.ndarray, policy_action: np.ndarray) -> str | None:
+        """What an operator watching the gripper and the bar sees going wrong before the latch fails."""
+        cfg, layout = self.config, self.layout
+        angle = float(env[IDX["latch.angle"]])
+        if angle < LatchDetent().detent_angle:
+            return None  # locked: nothing left to go wrong on this subtask
+        bar = env[[IDX["latch_bar.x"], IDX["latch_bar.y"], IDX["latch_bar.z"]]]
+        offset = tcp - bar
+        # The bar runs along x (the hinge axis): along it any point between its ends is a grasp; across it
+        # (y-z) the pads must straddle it.
+        on_bar = (np.hypot(offset[1], offset[2]) < cfg.bar_grasp_tolerance
+                  and abs(offset[0]) < layout.latch_bar_half_length)
+        near = float(np.linalg.norm(offset)) < 0.05
+        pads = np.asarray(obs["wrench"], float)[[2, 8]]
+        gripping = bool(pads.min() > 1.0)
+        touching = bool(np.abs(pads).max() > 1.0)
+        opening = float(obs["agent_pos"][6])
+
+        self._off_bar_contact = self._off_bar_contact + 1 if (touching and near and not on_bar) else 0
+        if gripping and on_bar:
+            if self._hold_start_angle is None:
+                self._hold_start_angle = angle
+            self._hold_steps += 1
+        else:
+            self._hold_steps, self._hold_start_angle = 0, None
+
+        if self._off_bar_contact >= cfg.off_bar_contact_steps:
+            return "bad_grasp"
+        if near and not on_bar and not gripping and policy_action[6] < cfg.closing_opening:
+            return "closing_beside_bar"
+        if opening < 2 * layout.latch_bar_radius - 0.003 and not touching:
+            return "empty_grasp"  # shut on nothing (or let go) with the lever still open
+        if self._hold_steps >= cfg.flip_patience_steps and angle > self._hold_start_angle - cfg.flip_progress:
+            return "no_flip"
+        return None
+
     # ------------------------------------------------------------------ control
     def act(self, obs: dict, info: dict, policy_action: np.ndarray) -> tuple[np.ndarray, bool]:
         """The action to execute and whether the (scripted) human produced it."""
         cfg = self.config
-        alarm = self.check(obs, info, policy_action)
-        if not self.intervening:
+        if self.intervening:
+            action = self.expert.act(obs)
+            # The operator judges the motion being executed (the expert's), not the policy's ignored proposal.
+            alarm = self.check(obs, info, action)
+        else:
+            alarm = self.check(obs, info, policy_action)
             if alarm is not None and self._delay_left is None and self.rng.random() >= cfg.miss_probability:
                 self.alarm = alarm
                 self._delay_left = int(self.rng.integers(cfg.reaction_delay[0], cfg.reaction_delay[1] + 1))
@@ -116,7 +174,7 @@ class ScriptedSupervisor:
                     self._delay_left -= 1
             if not self.intervening:
                 return np.asarray(policy_action, np.float32), False
-        action = self.expert.act(obs)
+            action = self.expert.act(obs)
         if self._subtask_at_takeover is None:
             self._subtask_at_takeover = self.expert.subtask
         self._intervention_steps += 1
@@ -143,3 +201,5 @@ class ScriptedSupervisor:
         self.alarm = None
         self._stall = 0
         self._last_tcp = None
+        self._off_bar_contact = 0
+        self._hold_steps, self._hold_start_angle = 0, None  # the policy's own hold starts now

@@ -166,6 +166,7 @@ class CoffeeCup(Subtask):
 class Latch(Subtask):
     name = "latch"
     description = "Grip the latch, flip it toward the locking side and press it past the detent until it locks."
+    stage_radius = 0.07  # m of tool-to-bar distance where the latch_lock stage begins
 
     def place(self, physics, rng, rand):
         # The open stop moves with the sampled start angle: past upright, gravity keeps the lever on it.
@@ -183,9 +184,12 @@ class Latch(Subtask):
         touched = physics.gripper_touching("latch")
         self.was_grasped |= grasped
         bar = physics.site_pos("latch_bar_center")
-        near = float(np.linalg.norm(physics.tcp_pos - bar)) < 0.03
-        status = TaskStatus(stage=STAGE["latch_lock"] if (touched or (near and not detent.is_locked(angle)))
-                            else STAGE["base"], contact_window=touched)
+        distance = float(np.linalg.norm(physics.tcp_pos - bar))
+        near = distance < 0.03
+        # The stage starts with the final approach: the reference's grasps go wrong there (the gripper closing
+        # short of the bar), so the latch refiner has to be in control before the fingers reach it.
+        in_stage = touched or (distance < self.stage_radius and not detent.is_locked(angle))
+        status = TaskStatus(stage=STAGE["latch_lock"] if in_stage else STAGE["base"], contact_window=touched)
         if (physics.max_pad_normal_step > UNSAFE_PAD_FORCE
                 or physics.force_between(GRIPPER_CATEGORIES, STATIC_CATEGORIES, peak=True) > UNSAFE_CONTACT_FORCE):
             status.failure = "unsafe_force"

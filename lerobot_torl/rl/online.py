@@ -44,7 +44,7 @@ from lerobot_torl.rl.replay import ChunkRecord, ChunkReplay
 logger = logging.getLogger(__name__)
 
 TRAINING_PHASES = ("warmup", "online")
-EPISODE_COLUMNS = ("episode", "phase", "learner_step", "actor_version", "chunks", "steps", "human_steps", "human_step_ratio", "interventions", "intervention_free", "success", "wall_s")
+EPISODE_COLUMNS = ("episode", "phase", "learner_step", "actor_version", "chunks", "steps", "human_steps", "human_step_ratio", "interventions", "intervention_free", "success", "wall_s", "failure")
 
 
 @dataclass
@@ -61,6 +61,7 @@ class EpisodeStats:
     intervention_free: bool
     success: bool
     wall_s: float
+    failure: str = ""  # the env's failure name at the end ("" on success, timeout without one, or unknown)
 
 
 class ActorSnapshot:
@@ -204,6 +205,8 @@ class OnlineRunner:
         path = self.out / "episodes.csv"
         new = not path.exists()
         self.out.mkdir(parents=True, exist_ok=True)
+        if not new and _csv_header(path) != list(EPISODE_COLUMNS):
+            _write_episode_log(path, self.stats[:-1])  # a log from an older version: rewrite with today's columns
         with path.open("a", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS)
             if new:
@@ -306,6 +309,7 @@ class OnlineRunner:
             intervention_free=takeovers == 0,
             success=bool(success),
             wall_s=time.perf_counter() - start,
+            failure=str(outcome.info.get("failure") or ""),
         )
         self._log_episode(stats)
         return stats
@@ -393,7 +397,9 @@ def _stats_from_csv(row: dict[str, str]) -> EpisodeStats:
     floats = ("human_step_ratio", "wall_s")
     kwargs: dict = {}
     for k in EPISODE_COLUMNS:
-        v = row[k]
+        v = row.get(k)
+        if v is None:  # a column added after the log was written keeps its default
+            continue
         kwargs[k] = int(v) if k in ints else float(v) if k in floats else (v == "True") if k in ("intervention_free", "success") else v
     return EpisodeStats(**kwargs)
 
@@ -425,6 +431,20 @@ def plot_learning_curve(stats: list[EpisodeStats], path: str | Path, window: int
     fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def _csv_header(path: Path) -> list[str]:
+    with path.open(newline="") as fh:
+        return next(csv.reader(fh), [])
+
+
+def _write_episode_log(path: Path, stats: list[EpisodeStats]) -> None:
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS)
+        writer.writeheader()
+        writer.writerows(asdict(s) for s in stats)
+    tmp.replace(path)
 
 
 def read_episode_log(run_dir: str | Path) -> list[EpisodeStats]:

@@ -77,6 +77,9 @@ class LatchboxEnvConfig(OnlineEnvConfig):
     task: str = "latch"
     image_height: int = 96  # camera images rendered for the reference (with reference_path)
     image_width: int = 128
+    # The supervisor's latch precursor alarms (envs/supervisor.py); false gives the supervisor of the runs
+    # documented before they existed, which took over only on force, misalignment, stalls and action jumps.
+    supervisor_latch_precursors: bool = True
 
     def build(self, stage: str):
         from lerobot_torl.rl.sim_adapter import build_latchbox

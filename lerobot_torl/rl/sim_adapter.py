@@ -238,14 +238,16 @@ def token_encoder_width(token_encoder_path: str | None, z_vla_dim: int | None = 
 def build_latchbox(cfg, stage: str):
     """``--env.type=torl_latchbox``: (ChunkEnv, ReferenceSide, ContextDims)."""
     try:
-        import lerobot_torl.envs.supervisor  # noqa: F401
+        from lerobot_torl.envs.supervisor import SupervisorConfig
     except ImportError as exc:
         raise ImportError(f"--env.type=torl_latchbox needs the sim twin (lerobot_torl.envs with its supervisor): {exc}") from exc
+    supervisor = SupervisorConfig(latch_precursors=cfg.supervisor_latch_precursors)
     if cfg.reference_path is None:
         dims = ContextDims(z_vla=cfg.z_vla_dim or 64)
-        env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed)
+        env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, supervisor_config=supervisor)
         return env, ScriptedChunkReference(cfg.task, dims, seed=cfg.seed), dims
     dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path, cfg.z_vla_dim, flag_prefix="--env."))
-    env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, obs_type="pixels_agent_pos", image_size=(cfg.image_height, cfg.image_width))
+    env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, obs_type="pixels_agent_pos", image_size=(cfg.image_height, cfg.image_width),
+                           supervisor_config=supervisor)
     reference = TorlReferenceSide(cfg.reference_path, dims, env.env.task_description, cfg.token_encoder_path)
     return env, reference, dims

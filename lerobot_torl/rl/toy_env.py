@@ -104,7 +104,7 @@ class ToyLatchEnv:
         self.chunks += 1
         terminated = success or failure
         truncated = not terminated and self.chunks >= p.max_chunks
-        return self._obs(), ChunkOutcome(np.array(executed), np.array(human), np.array(rewards), terminated, truncated, success, {"failure": failure})
+        return self._obs(), ChunkOutcome(np.array(executed), np.array(human), np.array(rewards), terminated, truncated, success, {"failure": "unsafe_press" if failure else None})
 
     def close(self) -> None:
         pass

@@ -221,7 +221,8 @@ class PiperPikaChunkEnv:
                 truncated, ended_by = True, "time_limit"
                 break
         info = {"guard_active": self.robot.driver.guard_active, "refused_stale_steps": self.robot.driver.refused_stale_steps,
-                "stale": stale, "ended_by": ended_by, "overruns": self.overruns}
+                "stale": stale, "ended_by": ended_by, "overruns": self.overruns,
+                "failure": "operator_verdict" if ended_by == "failure" else None}
         return self._pack(raw), ChunkOutcome(
             executed=np.asarray(executed, dtype=np.float32),
             is_human=np.asarray(is_human, dtype=np.float32),

@@ -130,3 +130,16 @@ def test_egg_held_gently_is_intact(make_env, put_tool_at):
     assert info["failure"] is None
     assert 1.0 < info["max_fingertip_force"] < env.physics.params.egg_break_force
     assert info["stage_name"] == "egg_grasp" and info["contact_window"]
+
+
+@pytest.mark.parametrize("distance, stage", [(0.05, "latch_lock"), (0.09, "base")])
+def test_latch_stage_begins_with_the_final_approach(make_env, put_tool_at, distance, stage):
+    env = make_env("latch", randomize=False)
+    env.reset(seed=0)
+    bar = env.physics.site_pos("latch_bar_center")
+    # Back along the approach (above and toward the robot), not touching anything.
+    direction = np.array([-0.6, 0.0, 0.8])
+    q = put_tool_at(env, bar + distance * direction, yaw=0.0, opening=0.03)
+    _, _, _, _, info = env.step(np.r_[q, 0.03].astype(np.float32))
+    assert np.linalg.norm(env.physics.tcp_pos - bar) == pytest.approx(distance, abs=0.01)
+    assert info["stage_name"] == stage and info["failure"] is None

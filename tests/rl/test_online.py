@@ -43,6 +43,8 @@ def test_schedule_counts_snapshots_and_checkpoints(tmp_path):
     with open(tmp_path / "run" / "episodes.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert {r["phase"] for r in rows} == {"warmup", "online"}
+    for r in rows:  # the toy fails only by an unsafe press; a success or a timeout names no failure
+        assert r["failure"] in ("", "unsafe_press") and (r["success"] == "False" or r["failure"] == "")
     assert sum(int(r["chunks"]) for r in rows) == len(runner.replay)  # the toy has no window: every chunk is stored
     assert len(ChunkReplay.load(tmp_path / "run" / "replay")) == len(runner.replay)
     result = runner.evaluate(3, use_actor=True)
@@ -55,10 +57,22 @@ def test_resume_continues_from_checkpoint_and_replay(tmp_path):
     chunks, steps = len(first.replay), first.learner.step_count
     with pytest.raises(FileExistsError, match="resume"):
         make_runner(tmp_path / "run", SCHEDULE)
+    # An episode log written before the failure column existed is read and upgraded, not misaligned.
+    log = tmp_path / "run" / "episodes.csv"
+    with log.open() as fh:
+        old_rows = [{k: v for k, v in r.items() if k != "failure"} for r in csv.DictReader(fh)]
+    with log.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(old_rows[0]))
+        writer.writeheader()
+        writer.writerows(old_rows)
     longer = ScheduleConfig(**{**SCHEDULE.__dict__, "total_chunks": 48})
     second = make_runner(tmp_path / "run", longer, resume=True, wait_for_learner=True)
     assert second.learner.step_count == steps and len(second.replay) == chunks
     second.train()  # warmup is not repeated
+    with log.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert "failure" in rows[0] and len(rows) == len(second.stats) > len(old_rows)
+    assert [r["episode"] for r in rows[: len(old_rows)]] == [r["episode"] for r in old_rows]
     assert second.warmup_chunks() == first.warmup_chunks()
     assert second.learner.step_count == 30 + 5 * second.online_chunks()
     assert second.online_chunks() >= 48
