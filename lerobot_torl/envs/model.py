@@ -85,6 +85,11 @@ class SceneLayout:
     egg_ring_radius: float = 0.015
     egg_ring_height: float = 0.02
 
+    @property
+    def latch_closed_past_bar(self) -> float:
+        """Gripper opening (m) below which the fingers have closed past the latch bar: nothing is between them."""
+        return 2 * self.latch_bar_radius - 0.003
+
 
 def _quat_from_mat(mat: np.ndarray) -> np.ndarray:
     quat = np.zeros(4)

@@ -26,6 +26,9 @@ from lerobot_torl.envs.expert import IDX, Imperfection, ScriptedExpert
 from lerobot_torl.envs.model import SceneLayout
 from lerobot_torl.envs.physics import LatchDetent
 
+LOCKED_BELOW = LatchDetent().detent_angle  # rad of lever angle: below it the latch is locked
+
+
 @dataclass(frozen=True)
 class SupervisorConfig:
     force_limit: float = 20.0  # N of pad normal force that makes the operator grab the arm (cup, latch)
@@ -122,7 +125,7 @@ class ScriptedSupervisor:
         """What an operator watching the gripper and the bar sees going wrong before the latch fails."""
         cfg, layout = self.config, self.layout
         angle = float(env[IDX["latch.angle"]])
-        if angle < LatchDetent().detent_angle:
+        if angle < LOCKED_BELOW:
             return None  # locked: nothing left to go wrong on this subtask
         bar = env[[IDX["latch_bar.x"], IDX["latch_bar.y"], IDX["latch_bar.z"]]]
         offset = tcp - bar
@@ -148,7 +151,7 @@ class ScriptedSupervisor:
             return "bad_grasp"
         if near and not on_bar and not gripping and policy_action[6] < cfg.closing_opening:
             return "closing_beside_bar"
-        if opening < 2 * layout.latch_bar_radius - 0.003 and not touching:
+        if opening < layout.latch_closed_past_bar and not touching:
             return "empty_grasp"  # shut on nothing (or let go) with the lever still open
         if self._hold_steps >= cfg.flip_patience_steps and angle > self._hold_start_angle - cfg.flip_progress:
             return "no_flip"

@@ -197,7 +197,7 @@ class Latch(Subtask):
         closed_command = action[6] < 2 * physics.layout.latch_bar_radius
         if self.was_grasped and grasped and angle < detent.detent_angle + detent.detent_width:
             self.pressed_in = True
-        if near and not touched and closed_command and physics.gripper_opening < 2 * physics.layout.latch_bar_radius - 0.003:
+        if near and not touched and closed_command and physics.gripper_opening < physics.layout.latch_closed_past_bar:
             status.failure = "slip_during_flip" if self.was_grasped and angle > detent.visually_closed_angle else (
                 None if self.was_grasped else "missed_latch")
             if status.failure:

@@ -198,15 +198,19 @@ class OnlineRunner:
         return len(self.replay) - self.online_chunks()
 
     def _read_episode_log(self) -> list[EpisodeStats]:
-        return read_episode_log(self.out) if (self.out / "episodes.csv").is_file() else []
+        path = self.out / "episodes.csv"
+        if not path.is_file():
+            return []
+        stats = read_episode_log(self.out)
+        if _csv_header(path) != list(EPISODE_COLUMNS):
+            _write_episode_log(path, stats)  # a log from an older version: rewrite it once with today's columns
+        return stats
 
     def _log_episode(self, stats: EpisodeStats) -> None:
         self.stats.append(stats)
         path = self.out / "episodes.csv"
         new = not path.exists()
         self.out.mkdir(parents=True, exist_ok=True)
-        if not new and _csv_header(path) != list(EPISODE_COLUMNS):
-            _write_episode_log(path, self.stats[:-1])  # a log from an older version: rewrite with today's columns
         with path.open("a", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS)
             if new:
