@@ -23,7 +23,7 @@ import torch
 
 CAMERAS = ("global", "fisheye", "wrist")
 SMALL = dict(backbone="small", tokenizer="torl_offline", chunk_size=50, n_action_steps=10, image_resolution=(32, 32),
-             tokenizer_max_length=48, num_inference_steps=10)
+             num_inference_steps=10)
 
 
 def _config(device: str, **overrides):

@@ -47,8 +47,8 @@ class Preset:
 
 PRESETS = {
     # Sized for 35-60 minutes on the 2-core CPU box (61 min in the committed run, beside the test suite):
-    # lerobot-train runs ~3 steps/s at batch 8 there (PNG decoding of three cameras dominates), the learner
-    # ~11 updates/s, the sim with three cameras ~30 ms per step.
+    # lerobot-train's data loading (MP4 cameras, one worker) hides behind the model step (docs/reference.md,
+    # "Training speed"), the learner runs ~11 updates/s, the sim with three cameras ~30 ms per step.
     "default": Preset("default", episodes_per_task=12, image_size=(48, 64), train_steps=1200, batch_size=8,
                       token_encoder_steps=300, stage_epochs=30, online_warmup_chunks=100, online_warmup_updates=600,
                       online_total_chunks=300, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
@@ -69,7 +69,7 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
                                   "HF_LEROBOT_HOME": str(out / "lerobot_home"), "TOKENIZERS_PARALLELISM": "false",
                                   "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE")})
     record = [python_cli("torl-sim", "record", "--task", task, "--episodes", preset.episodes_per_task,
-                         "--out", data / task, "--image-size", h, w, "--no-videos",
+                         "--out", data / task, "--image-size", h, w,
                          "--seed", 1000 * i, "--repo-id", f"local/demo_{task}", "--overwrite")
               for i, task in enumerate(SUBTASKS)]
     pipeline.add("record scripted demonstrations", record, estimate_s=60 + 9 * preset.episodes_per_task * 3)
@@ -88,10 +88,10 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
             "lerobot-train", "--policy.type=torl_reference", "--policy.backbone=small", "--policy.tokenizer=torl_offline",
             f"--policy.fusion={fusion}", "--policy.device=cpu", "--policy.push_to_hub=false",
             f"--policy.chunk_size={preset.policy_chunk}", f"--policy.n_action_steps={preset.policy_n_action_steps}",
-            "--policy.image_resolution=[32,32]", "--policy.tokenizer_max_length=32", "--policy.num_inference_steps=5",
+            "--policy.image_resolution=[32,32]", "--policy.num_inference_steps=5",
             "--dataset.repo_id=local/demo_demos", f"--dataset.root={merged}", f"--output_dir={train / fusion}",
             f"--steps={preset.train_steps}", f"--batch_size={preset.batch_size}", f"--save_freq={preset.train_steps}",
-            f"--log_freq={max(1, preset.train_steps // 20)}", "--num_workers=0", "--wandb.enable=false", "--seed=0",
+            f"--log_freq={max(1, preset.train_steps // 20)}", "--num_workers=1", "--wandb.enable=false", "--seed=0",
         )], estimate_s=30 + preset.train_steps / 3.0)
     reference = train / "torl" / "checkpoints" / "last" / "pretrained_model"
     baseline = train / "none" / "checkpoints" / "last" / "pretrained_model"

@@ -51,3 +51,22 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     "$venv/bin/python" -m pip install --quiet -e "$root[test]"
     echo "$want" > "$stamp"
 fi
+
+# LeRobot decodes dataset videos with torchcodec, which needs FFmpeg's shared libraries (LeRobot's install guide
+# has an "install ffmpeg" step). Without them every dataset load prints a long traceback and falls back to PyAV.
+if ! "$venv/bin/python" -c "import torchcodec.decoders" >/dev/null 2>&1; then
+    libs=""
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        apt-get update -qq >/dev/null 2>&1 || true
+        for lib in libavcodec libavformat libavutil libavfilter libavdevice libswscale libswresample; do
+            libs="$libs $(apt-cache pkgnames "$lib" 2>/dev/null | grep -E "^$lib[0-9]+$" | sort -V | tail -1)"
+        done
+    fi
+    if [ -n "${libs// /}" ]; then
+        echo "bootstrap: installing FFmpeg shared libraries for torchcodec:$libs"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $libs >/dev/null \
+            || echo "bootstrap: apt-get could not install$libs; video datasets will decode with PyAV" >&2
+    else
+        echo "bootstrap: torchcodec cannot load FFmpeg; install FFmpeg's shared libraries (e.g. 'sudo apt-get install ffmpeg') for fast video decoding" >&2
+    fi
+fi

@@ -13,6 +13,11 @@ sample's ``index`` in the dataset's wrench table (parquet columns, read once) an
 Batches without ``index`` (evaluation, deployment) pass through unchanged: the policy then builds the
 history from its own ``WrenchHistoryBuffer`` of normalised ``observation.wrench`` — identical values,
 since (w_i - w_t)/std equals the difference of the MEAN_STD-normalised samples.
+
+Which dataset the table comes from is never saved with a checkpoint (no machine-specific path in
+``policy_preprocessor.json``): it is the dataset LeRobot's ``make_policy`` hands to the policy
+(``register_training_dataset``), so training, resuming and fine-tuning a checkpoint on another dataset all
+read the dataset being trained on. A step built with an explicit ``dataset_root`` (direct use) reads that one.
 """
 
 from __future__ import annotations
@@ -50,9 +55,8 @@ WRENCH_FUTURE_RESIDUAL_IS_PAD = "wrench_future_residual_is_pad"
 # keeps the centred history bit-for-bit equal to differences of normalised observation.wrench samples.
 NORMALIZER_EPS = 1e-8
 
-# The dataset the current process trains on, registered by the policy from the ``dataset_meta`` that
-# LeRobot's make_policy passes: it wins over the root stored in a checkpoint's processor config, so
-# fine-tuning a checkpoint (``--policy.path=…``) on another dataset reads the right wrench table.
+# The dataset the current process trains on, registered from the ``dataset_meta`` LeRobot's make_policy passes
+# (the only channel lerobot-train offers to a preprocessor loaded from a checkpoint's JSON).
 _training_dataset: dict[str, object] = {}
 
 
@@ -76,7 +80,8 @@ class WrenchWindowsProcessorStep(ProcessorStep):
     """Adds the centred wrench history and future residual targets to a training batch (see module doc)."""
 
     wrench_std: list[float] = field(default_factory=lambda: [1.0] * schema.WRENCH_DIM)
-    dataset_root: str | None = None  # where the wrench table is read from; None = pass-through only
+    # Where the wrench table is read from; None = the registered training dataset. Runtime only, never saved.
+    dataset_root: str | None = None
     fps: float = schema.FPS
     history_len: int = HISTORY_LEN
     history_window_s: float = HISTORY_WINDOW_S
@@ -89,26 +94,24 @@ class WrenchWindowsProcessorStep(ProcessorStep):
         self._table_source: tuple[str, float] | None = None
 
     def _resolve_source(self) -> tuple[str, float]:
-        root, fps = self.dataset_root, self.fps
-        if _training_dataset and _training_dataset["root"] != root:
-            logger.info("torl_wrench_windows: reading wrench windows from the training dataset %s (config had %s)",
-                        _training_dataset["root"], root)
-            root, fps = str(_training_dataset["root"]), float(_training_dataset["fps"])
-        if root is None:
-            raise RuntimeError("torl_wrench_windows got a batch with 'index' but knows no dataset to read wrench from")
-        return root, fps
+        if self.dataset_root is not None:
+            return self.dataset_root, self.fps
+        if not _training_dataset:
+            raise RuntimeError("torl_wrench_windows got a batch with 'index' but knows no dataset to read wrench "
+                               "from (lerobot-train registers it through make_policy's dataset metadata)")
+        return str(_training_dataset["root"]), float(_training_dataset["fps"])
 
     @property
     def table(self) -> WrenchWindowTable:
-        source = self._resolve_source()
-        if self._table is None or self._table_source != source:
+        """The wrench table of the source dataset, resolved and read once (on the first training batch)."""
+        if self._table is None:
             from lerobot_torl.data.io import load_wrench_table
 
-            root, fps = source
+            root, fps = self._table_source = self._resolve_source()
+            logger.info("torl_wrench_windows: wrench windows from %s", root)
             self._table = WrenchWindowTable(
                 load_wrench_table(root), fps, self.history_len, self.history_window_s, self.future_horizon
             )
-            self._table_source = source
         return self._table
 
     def _check_same_dataset(self, rows: np.ndarray, complementary: dict) -> None:
@@ -125,7 +128,7 @@ class WrenchWindowsProcessorStep(ProcessorStep):
 
     def __call__(self, transition):
         complementary = transition.get(TransitionKey.COMPLEMENTARY_DATA) or {}
-        if "index" not in complementary or (self.dataset_root is None and not _training_dataset):
+        if "index" not in complementary:
             return transition
         index = complementary["index"]
         index = np.atleast_1d(index.detach().cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index))
@@ -149,7 +152,6 @@ class WrenchWindowsProcessorStep(ProcessorStep):
     def get_config(self) -> dict[str, Any]:
         return {
             "wrench_std": list(self.wrench_std),
-            "dataset_root": self.dataset_root,
             "fps": self.fps,
             "history_len": self.history_len,
             "history_window_s": self.history_window_s,

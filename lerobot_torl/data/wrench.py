@@ -92,7 +92,7 @@ class WrenchWindowTable:
             raise ValueError(f"{schema.WRENCH} must be (N, {schema.WRENCH_DIM}), got {self.wrench.shape}")
         if np.any(np.diff(index) <= 0):
             raise ValueError("wrench table must be sorted by a strictly increasing 'index'")
-        self.row_of_index = {int(i): r for r, i in enumerate(index)}
+        self.index = index
         self.episode_index = episode
         starts = np.r_[True, episode[1:] != episode[:-1]]
         start_rows = np.flatnonzero(starts)
@@ -104,10 +104,13 @@ class WrenchWindowTable:
         self.future_steps = np.arange(future_horizon, dtype=np.float64)
 
     def rows(self, indices) -> np.ndarray:
-        try:
-            return np.array([self.row_of_index[int(i)] for i in np.ravel(indices)], dtype=np.int64)
-        except KeyError as exc:
-            raise KeyError(f"frame index {exc.args[0]} is not in the dataset's wrench table") from None
+        """Table rows of global frame ``indices`` (one vectorised search: ``index`` is sorted)."""
+        wanted = np.ravel(np.asarray(indices, dtype=np.int64))
+        rows = np.minimum(np.searchsorted(self.index, wanted), len(self.index) - 1)
+        missing = wanted[self.index[rows] != wanted]
+        if missing.size:
+            raise KeyError(f"frame index {int(missing[0])} is not in the dataset's wrench table")
+        return rows
 
     def windows(self, indices) -> WrenchWindows:
         rows = self.rows(indices)

@@ -23,11 +23,12 @@ from lerobot_torl.envs.tasks import TASKS
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
-def _make_env(task: str, image_size, taxels: bool, realism: bool, pixels: bool = True):
+def _make_env(task: str, image_size, taxels: bool, realism: bool, pixels: bool = True, randomize: bool = True):
     from lerobot_torl.envs.latchbox_env import LatchBoxEnv
 
     return LatchBoxEnv(task, obs_type="pixels_agent_pos" if pixels else "agent_pos", image_size=tuple(image_size),
-                       include_tactile=taxels, include_environment_state=True, sensor_realism=realism)
+                       include_tactile=taxels, include_environment_state=True, sensor_realism=realism,
+                       randomize=randomize)
 
 
 def run_episode(env, expert, seed: int, on_step=None) -> dict:
@@ -57,7 +58,7 @@ def cmd_record(args) -> int:
 
     options = schema.SchemaOptions(image_shape=(args.image_size[0], args.image_size[1], 3),
                                    use_videos=not args.no_videos, include_taxels=args.taxels)
-    env = _make_env(args.task, args.image_size, args.taxels, realism=not args.no_realism)
+    env = _make_env(args.task, args.image_size, args.taxels, realism=not args.no_realism, randomize=not args.no_randomize)
     expert = ScriptedExpert(args.task, Imperfection.none() if args.clean_expert else Imperfection())
     repo_id = args.repo_id or f"local/latchbox_{args.task}"
     saved, attempts, failures = 0, 0, {}
@@ -156,6 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repo-id", default=None, help="dataset repo id (default local/latchbox_<task>)")
     p.add_argument("--no-videos", action="store_true", help="store PNG frames instead of MP4 videos")
     p.add_argument("--no-realism", action="store_true", help="clean fingertip signals (no noise, drift, quantisation)")
+    p.add_argument("--no-randomize", action="store_true",
+                   help="nominal scene: start poses and physics at their nominal values (lerobot-eval's "
+                        "--env.randomize=false, tasks.Randomization); the learnability ladder's R0 rung "
+                        "(docs/reference.md)")
     p.add_argument("--clean-expert", action="store_true", help="perfect expert (default: imperfect, teleoperation-like)")
     p.add_argument("--keep-failures", action="store_true", help="also keep episodes that did not succeed")
     p.add_argument("--max-attempts", type=int, default=None, help="episodes to try at most (default 2 x --episodes + 5)")

@@ -5,6 +5,11 @@ poses; ``include_environment_state=True``), and returns the 7 absolute targets. 
 generator of actions (approach, grasp to a force measured by the pads, transfer, insert / flip / place,
 release, retreat), so a plan reads top to bottom. ``Imperfection`` makes demonstrations varied and
 imperfect like teleoperation: waypoint offsets, speed and timing jitter, force errors, action noise.
+
+``force_feedback=False`` is the open-loop oracle of docs/sim.md "Does touch matter?": the same plans with
+everything the fingertips tell replaced by the nominal plan (squeeze by a fixed amount, press a fixed depth,
+never detect rim contact or the click). It still sees object poses, i.e. what vision could see, so where it
+fails and the force-servoing expert succeeds, the outcome depended on touch.
 """
 
 from __future__ import annotations
@@ -16,11 +21,16 @@ import numpy as np
 
 from lerobot_torl.envs.ik import PiperKinematics, grasp_rotation
 from lerobot_torl.envs.latchbox_env import ENV_STATE_NAMES
-from lerobot_torl.envs.model import SceneLayout
+from lerobot_torl.envs.model import GripperParams, SceneLayout
 
 DT = 0.05
 MAX_TURN_RATE = 1.0  # rad/s of tool heading change
-GRIPPER_STIFFNESS = 600.0  # N/m of opening error (GripperParams.kp): squeeze force per metre of over-closing
+# Squeeze force per metre of over-closing of the compiled jaw; each episode's jaw differs (jaw_stiffness).
+GRIPPER_STIFFNESS = GripperParams().kp
+GRIP_CLOSE_STEP = 0.0015  # m of opening per step while closing on an object (finer once it pushes back)
+# Open-loop latch press (force_feedback=False): the depth below the closed bar pose at which the nominal
+# lever (centre of every randomised range) clicks under the force-servoing expert, pressed at its rate.
+NOMINAL_PRESS_DEPTH = 0.0045
 IDX = {name: i for i, name in enumerate(ENV_STATE_NAMES)}
 
 
@@ -47,10 +57,11 @@ class ScriptedExpert:
     """``act(obs) -> action``; ``reset(seed)`` before each episode. Works on one env (not batched)."""
 
     def __init__(self, task: str, imperfection: Imperfection = Imperfection(), seed: int | None = None,
-                 layout: SceneLayout = SceneLayout()) -> None:
+                 layout: SceneLayout = SceneLayout(), force_feedback: bool = True) -> None:
         self.task = task
         self.imperfection = imperfection
         self.layout = layout
+        self.force_feedback = force_feedback
         self.kin = PiperKinematics()
         self.reset(seed)
 
@@ -67,6 +78,8 @@ class ScriptedExpert:
     def act(self, obs: dict) -> np.ndarray:
         if "environment_state" not in obs:
             raise KeyError("ScriptedExpert needs obs['environment_state'] (make the env with include_environment_state=True)")
+        if not self.force_feedback:  # touch-blind: any read of the fingertips fails loudly instead of leaking
+            obs = {k: v for k, v in obs.items() if k not in ("wrench", "tactile")}
         self.obs = obs
         if self._q_cmd is None:
             self._q_cmd = np.asarray(obs["agent_pos"][:6], float).copy()
@@ -183,21 +196,39 @@ class ScriptedExpert:
             yield self._action()
 
     def grip(self, target_force: float, width: float, max_steps: int = 40) -> Iterator[np.ndarray]:
-        """Close on an object of ``width`` until both pads read ``target_force`` (N, pad normal)."""
+        """Close on an object of ``width`` until both pads read ``target_force`` (N, pad normal).
+
+        Open loop: close at the same rate to the opening that would give ``target_force`` on an object of
+        exactly ``width`` in the compiled jaw (``GRIPPER_STIFFNESS``), whatever this episode's jaw is.
+        """
         target_force *= max(0.3, 1.0 + self.imperfection.force_error * self.rng.standard_normal())
         yield from self.set_opening(width + 0.004, steps=4)
+        if self.force_feedback:
+            yield from self._squeeze(target_force, max_steps)
+        else:
+            squeezed = max(0.0, width - target_force / GRIPPER_STIFFNESS)
+            steps = max(1, int(np.ceil((self._opening - squeezed) / GRIP_CLOSE_STEP)))
+            yield from self.set_opening(squeezed, steps=steps)
+        yield from self.hold(3)
+
+    def _squeeze(self, target_force: float, max_steps: int) -> Iterator[np.ndarray]:
+        """Close until both pads read ``target_force``: the squeeze per mm of the jaw is not known."""
         for _ in range(max_steps):
             force = _pad_normal(self.obs["wrench"])
             if force >= target_force:
                 break
             # Opening error becomes squeeze force at the gripper's stiffness: close in small steps.
-            self._opening = max(0.0, self._opening - (0.0015 if force < 0.3 * target_force else 0.0005))
+            self._opening = max(0.0, self._opening - (GRIP_CLOSE_STEP if force < 0.3 * target_force else 0.0005))
             yield self._action()
-        yield from self.hold(3)
 
-    def _holding(self, position: np.ndarray, min_force: float = 1.0, radius: float = 0.03) -> bool:
-        """Both pads press on something near ``position``: the object is already in the hand."""
+    def _holding(self, position: np.ndarray, width: float, min_force: float = 1.0, radius: float = 0.03) -> bool:
+        """Both pads press on something near ``position``: the object is already in the hand.
+
+        Open loop the fingers' opening stands in for the pads: stopped at about the object's ``width``.
+        """
         near = np.linalg.norm(self._tcp()[0] - position) < radius
+        if not self.force_feedback:
+            return bool(near and abs(float(self.obs["agent_pos"][6]) - width) < 0.003)
         return bool(near and _pad_normal(self.obs["wrench"]) > min_force)
 
     def clear_up(self, yaw: float, safe_z: float = 0.13) -> Iterator[np.ndarray]:
@@ -206,9 +237,18 @@ class ScriptedExpert:
         if tcp[2] < safe_z:
             yield from self.move(np.r_[tcp[:2], safe_z], yaw, speed=0.08, tol=0.01, max_steps=10)
 
-    def regrip(self, target_force: float, width: float) -> Iterator[np.ndarray]:
-        """Taking over an object someone else holds: set the squeeze to ``target_force`` (N), gently."""
-        yield from self.set_opening(max(0.0, width - target_force / GRIPPER_STIFFNESS), steps=4)
+    def regrip(self, target_force: float, width: float, max_steps: int = 40) -> Iterator[np.ndarray]:
+        """Taking over an object someone else holds: set the squeeze to ``target_force`` (N), gently.
+
+        The plan starts at the measured opening, which squeezes nothing: one step in makes the squeeze the
+        expert's own before the pads are read. Open loop: the nominal squeeze for an object of ``width``.
+        """
+        if not self.force_feedback:
+            yield from self.set_opening(max(0.0, width - target_force / GRIPPER_STIFFNESS), steps=4)
+            return
+        self._opening = max(0.0, self._opening - GRIP_CLOSE_STEP)
+        yield self._action()
+        yield from self._squeeze(target_force, max_steps)
 
     # ------------------------------------------------------------------ plans
     def _episode(self) -> Iterator[np.ndarray]:
@@ -231,7 +271,7 @@ class ScriptedExpert:
         grasp_height = 0.015  # pads 15 mm above the cup centre: little swing, fingers clear of the holder
         grasp = cup + np.array([0, 0, grasp_height]) + self._jitter() * np.array([1, 1, 0.5])
         approach = grasp - 0.06 * grasp_rotation(yaw)[:, 2]
-        if not self._holding(cup, radius=0.05):
+        if not self._holding(cup, 2 * lay.cup_radius, radius=0.05):
             self.phase = "cup/approach"
             yield from self.clear_up(yaw)
             yield from self.move(approach, yaw, opening=2 * lay.cup_radius + 0.025, tol=0.002)
@@ -265,6 +305,8 @@ class ScriptedExpert:
                                           lambda: seat[:2] - self._cup_bottom()[:2]):
                 yield action
                 bottom = self._cup_bottom()
+                if not self.force_feedback:
+                    continue  # a cup caught on the rim looks like one going in: only the pads tell
                 # Rim contact shows as shear along the pads (the cup pushed up in the grasp) before depth.
                 shear = abs(self.obs["wrench"][0]) + abs(self.obs["wrench"][6])
                 if shear > 8.0 and bottom[2] > seat[2] + 0.015:
@@ -315,7 +357,7 @@ class ScriptedExpert:
 
         grip_point = bar_at(angle) + np.array([0, 0, 0.003]) + self._jitter() * np.array([0.5, 0.3, 0.3])
         approach = grip_point - 0.05 * grasp_rotation(yaw)[:, 2]
-        if not self._holding(bar, radius=0.02):
+        if not self._holding(bar, 2 * self.layout.latch_bar_radius, radius=0.02):
             self.phase = "latch/approach"
             if self._opening < 0.02:  # taking over a gripper shut beside the bar: open before moving away
                 yield from self.set_opening(0.028, steps=2)
@@ -336,17 +378,24 @@ class ScriptedExpert:
             yield self._action()
         self.phase = "latch/press"
         # Press along the closing arc and past it; stop when the lever clicks (force drop) or after a limit.
+        # Open loop: press to the nominal depth (no click to feel), still stopping if the lever is seen down.
+        max_depth = 0.02 if self.force_feedback else NOMINAL_PRESS_DEPTH
         peak = 0.0
         depth = 0.0
         for _ in range(40):
-            depth = min(depth + 0.0015, 0.02)
+            depth = min(depth + 0.0015, max_depth)
             point = bar_at(0.0) + np.array([0, 0, 0.003 - depth])
             self._q_cmd, _ = self.kin.solve(point + self._bias, grasp_rotation(yaw), self._q_cmd, iterations=20)
             yield self._action()
+            lever_down = float(self._get("latch.angle")[0]) < 0.03
+            if not self.force_feedback:
+                if lever_down or depth >= max_depth:
+                    break
+                continue
             press = abs(self.obs["wrench"][0]) + abs(self.obs["wrench"][6])
             peak = max(peak, press)
             clicked = peak > 2.0 and press < 0.5 * peak
-            if clicked or float(self._get("latch.angle")[0]) < 0.03:
+            if clicked or lever_down:
                 break
         yield from self.hold(4)
         self.phase = "latch/release"
@@ -361,7 +410,7 @@ class ScriptedExpert:
         yaw = float(np.arctan2(egg[1], egg[0]))
         grasp = egg + self._jitter() * np.array([0.7, 0.7, 0.5])
         approach = grasp - 0.06 * grasp_rotation(yaw)[:, 2]
-        if not self._holding(egg, min_force=0.8):
+        if not self._holding(egg, 2 * lay.egg_radii[0], min_force=0.8):
             self.phase = "egg/approach"
             yield from self.clear_up(yaw)
             yield from self.move(approach, yaw, opening=2 * lay.egg_radii[0] + 0.02, tol=0.002)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from lerobot_torl.envs.model import ARM_JOINTS, SceneLayout, build_model
+from lerobot_torl.envs.model import ARM_JOINTS, PADS, GripperParams, SceneLayout, build_model
 from lerobot_torl.envs.sensing import PadSensors, SensorRealism, SensorStream
 
 # Contact categories: geoms are grouped so a control step can summarise "who pushes whom, how hard".
@@ -60,6 +60,10 @@ class PhysicsParams:
     cup_holder_clearance: float = 0.003
     detent: LatchDetent = field(default_factory=LatchDetent)
     egg_break_force: float = 12.0  # N of fingertip normal force
+    # The jaw as a force source: squeeze per metre of over-closing, and how far the opening reading is off
+    # (true pad gap = reading - jaw_zero_offset). Neither shows in the images nor in the state.
+    jaw_stiffness: float = GripperParams().kp  # N/m
+    jaw_zero_offset: float = 0.0  # m
 
 
 class LatchBoxPhysics:
@@ -95,6 +99,11 @@ class LatchBoxPhysics:
         self._base_friction = m.geom_friction.copy()
         self._base_mass = m.body_mass.copy()
         self._base_inertia = m.body_inertia.copy()
+        self._jaw = m.actuator("gripper").id
+        self._base_jaw_gain = m.actuator_gainprm[self._jaw].copy()
+        self._base_jaw_bias = m.actuator_biasprm[self._jaw].copy()
+        self._pads = [m.body(f"{side}_pad").id for side in PADS]
+        self._base_pad_pos = m.body_pos[self._pads].copy()
         self.pair_force = np.zeros((len(CATEGORIES), len(CATEGORIES)))
         self.pair_force_max = np.zeros_like(self.pair_force)
         self.max_pad_normal_step = 0.0
@@ -127,6 +136,14 @@ class LatchBoxPhysics:
         radius = self.layout.cup_radius + params.cup_holder_clearance + self._wall_half_thickness
         for g, phi in zip(self.cup_holder_walls, self._wall_angles):
             m.geom_pos[g][:2] = radius * np.cos(phi), radius * np.sin(phi)
+        # Jaw gains scale from the compiled ones; damping with the square root keeps the fingers' damping ratio.
+        ratio = params.jaw_stiffness / self._base_jaw_gain[0]
+        m.actuator_gainprm[self._jaw] = self._base_jaw_gain * np.r_[ratio, np.ones(9)]
+        m.actuator_biasprm[self._jaw] = self._base_jaw_bias * np.r_[1.0, ratio, np.sqrt(ratio), np.ones(7)]
+        # A zero offset is thicker (or thinner) pads: each contact surface moves half of it toward the middle,
+        # along the finger's opening axis (left finger +y), so the opening reading no longer is the gap.
+        for k, (body, sign) in enumerate(zip(self._pads, (1.0, -1.0))):
+            m.body_pos[body] = self._base_pad_pos[k] - np.array([0.0, sign * params.jaw_zero_offset / 2, 0.0])
 
     def reset(self, arm_q: np.ndarray, gripper_opening: float, rng: np.random.Generator) -> None:
         """Put the robot at ``arm_q`` (objects are placed by the task afterwards, then ``settle``)."""

@@ -7,11 +7,12 @@ Stage labels are indices into ``schema.DEFAULT_STAGE_LABELS``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
+from lerobot_torl.envs.model import GripperParams
 from lerobot_torl.envs.physics import CAT, GRIPPER_CATEGORIES, STATIC_CATEGORIES, LatchBoxPhysics, LatchDetent, PhysicsParams
 
 STAGE = {name: i for i, name in enumerate(DEFAULT_STAGE_LABELS)}
@@ -29,7 +30,12 @@ UNDONE_FAILURES = ("dislodged", "rebound", "rolled_out")  # full_task: an earlie
 
 @dataclass(frozen=True)
 class Randomization:
-    """Ranges sampled per episode from the seed. ``enabled=False`` gives nominal values (and nominal poses)."""
+    """Ranges sampled per episode from the seed. ``enabled=False`` gives nominal values (and nominal poses):
+    the centre of each range, except the jaw stiffness, whose nominal is the compiled model's (its soft end).
+
+    The jaw ranges are hidden rig variation (docs/sim.md "Does touch matter?"): nothing a camera or the
+    joint state shows tells them, so only the fingertips can.
+    """
 
     enabled: bool = True
     start_xy: float = 0.015  # m, half-width of the square start region of the cup and the egg
@@ -40,6 +46,8 @@ class Randomization:
     cup_holder_clearance: tuple[float, float] = (0.002, 0.004)
     detent_stiffness_scale: tuple[float, float] = (0.8, 1.25)
     egg_break_force: tuple[float, float] = (10.0, 14.0)
+    jaw_stiffness_scale: tuple[float, float] = (1.0, 7.0)  # x GripperParams.kp: squeeze per mm of over-closing
+    jaw_zero_offset: tuple[float, float] = (-0.0015, 0.0015)  # m, opening reading minus true pad gap
 
 
 @dataclass
@@ -64,6 +72,13 @@ def sample_physics(rng: np.random.Generator, rand: Randomization) -> PhysicsPara
         detent=LatchDetent(stiffness=stiffness),
         egg_break_force=_uniform(rng, rand.egg_break_force, rand.enabled),
     )
+
+
+def sample_jaw(rng: np.random.Generator, rand: Randomization, params: PhysicsParams) -> PhysicsParams:
+    """``params`` with the hidden jaw parameters drawn (after the placements: a seed's scene looks as before)."""
+    scale = float(rng.uniform(*rand.jaw_stiffness_scale)) if rand.enabled else 1.0
+    return replace(params, jaw_stiffness=GripperParams().kp * scale,
+                   jaw_zero_offset=_uniform(rng, rand.jaw_zero_offset, rand.enabled))
 
 
 class Subtask:
@@ -327,11 +342,12 @@ class LatchBoxTask:
         self.description = TASK_DESCRIPTIONS[self.name]
 
     def reset(self, physics: LatchBoxPhysics, rng: np.random.Generator) -> None:
-        physics.apply_params(sample_physics(rng, self.randomization))
+        params = sample_physics(rng, self.randomization)
         # Everything is placed every episode (single tasks too) so the scene always looks the same.
         for name, cls in SUBTASKS.items():
             sub = next((s for s in self.subtasks if s.name == name), None) or cls()
             sub.place(physics, rng, self.randomization)
+        physics.apply_params(sample_jaw(rng, self.randomization, params))
         if self.name == "egg" or self.name == "coffee_cup":
             physics.data.qpos[physics.latch_qpos] = 0.0  # latch shut (locked) and out of the way
         self.active = 0

@@ -23,13 +23,15 @@ class Actor(Protocol):
 class LeRobotPolicyActor:
     """A LeRobot policy checkpoint (``pretrained_model`` dir or Hub id) as a protocol actor."""
 
-    def __init__(self, path: str | Path, task: str, device: str = "cpu", name: str | None = None):
+    def __init__(self, path: str | Path, task_description: str, device: str = "cpu", name: str | None = None):
+        """``task_description`` is the prompt, exactly as lerobot-eval takes it from the env
+        (``env.task_description``, the dataset's task string), not the env's task id."""
         import lerobot_policy_torl  # noqa: F401 - registers our policy types and processor steps
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
         self.path = str(path)
-        self.task = task
+        self.task_description = task_description
         self.name = name or Path(self.path).parent.parent.name
         config = PreTrainedConfig.from_pretrained(self.path)
         config.device = device
@@ -49,7 +51,7 @@ class LeRobotPolicyActor:
         from lerobot.envs.utils import preprocess_observation
 
         batch = preprocess_observation(observation)
-        batch["task"] = [self.task]
+        batch["task"] = [self.task_description]
         batch = self.preprocessor(batch)
         with torch.inference_mode():
             action = self.policy.select_action(batch)

@@ -4,6 +4,7 @@
   torl-eval table RUN.json [RUN.json ...] [--out TABLE.md]
   torl-eval plots --policy.path=CKPT --dataset.root=DIR [--estimator DIR] [--out DIR]
   torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--device cuda]
+  torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames 64] [--draws 4]
 
 ``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
 task by default, no interventions, no updates) and writes ``<out>/<method>.json``; ``table`` renders
@@ -32,9 +33,16 @@ from lerobot_torl.eval.protocol import (
 )
 
 
-def _protocol(args) -> int:
+def protocol_actor_factory(policy_path: str, device: str, method: str):
+    """task id -> actor; the policy is prompted with the env's task description, as lerobot-eval does
+    (prompting it with the task id gave a latch reference 5/30 where lerobot-eval scored 26/30)."""
+    from lerobot_torl.envs.tasks import TASK_DESCRIPTIONS
     from lerobot_torl.eval.actors import LeRobotPolicyActor
 
+    return lambda task: LeRobotPolicyActor(policy_path, TASK_DESCRIPTIONS[task], device=device, name=method)
+
+
+def _protocol(args) -> int:
     if args.env_type != "torl_latchbox":
         print(f"error: --env.type={args.env_type}: the protocol runs on the sim twin (torl_latchbox)", file=sys.stderr)
         return 2
@@ -42,9 +50,11 @@ def _protocol(args) -> int:
     tasks = tuple(args.tasks or ([args.env_task] if args.env_task else TASKS))
     method = args.method or Path(args.policy_path).resolve().parent.parent.name
     env_kwargs = {"image_size": tuple(args.image_size)} if args.image_size else {}
-    results = run_protocol(lambda task: LeRobotPolicyActor(args.policy_path, task, device=args.device, name=method),
-                           tasks, split, env_kwargs=env_kwargs)
+    env_kwargs["randomize"] = args.env_randomize
+    results = run_protocol(protocol_actor_factory(args.policy_path, args.device, method), tasks, split,
+                           env_kwargs=env_kwargs)
     payload = results_to_json(method, results, split)
+    payload["randomize"] = args.env_randomize
     out = write_json(payload, Path(args.out) / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', method).strip('_')}.json")
     print(main_table([payload]))
     print()
@@ -90,6 +100,21 @@ def _plots(args) -> int:
     return 0
 
 
+def _open_loop(args) -> int:
+    from lerobot_torl.eval.open_loop import open_loop_report
+
+    report = open_loop_report(args.policy_path, args.dataset_root, frames=args.frames, draws=args.draws,
+                              seed=args.seed, device=args.device)
+    print(report.table())
+    return 0
+
+
+def _bool(text: str) -> bool:
+    if text.lower() not in ("true", "false"):
+        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+    return text.lower() == "true"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torl-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -98,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env.type", dest="env_type", default="torl_latchbox")
     p.add_argument("--env.task", dest="env_task", choices=TASKS, default=None, help="score one task only")
     p.add_argument("--tasks", nargs="+", choices=TASKS, default=None, help="tasks to score (default: all four)")
+    p.add_argument("--env.randomize", dest="env_randomize", type=_bool, default=True, metavar="{true,false}",
+                   help="false: the nominal scene on every seed (the learnability ladder's R0, docs/reference.md); "
+                        "default true, the protocol's randomised scenes")
     p.add_argument("--trials", type=int, default=None, help="trials per task (default: configs/eval_protocol.yaml, 30)")
     p.add_argument("--split", default=None, help="scoring split YAML (default: the shipped configs/eval_protocol.yaml)")
     p.add_argument("--method", default=None, help="row name in the tables (default: the run folder name)")
@@ -125,6 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", default="outputs/plots")
     p.set_defaults(func=_plots)
+    p = sub.add_parser("open-loop", help="a torl_reference checkpoint's action error on its training frames "
+                                         "vs the demonstrator's command - state gap")
+    p.add_argument("--policy.path", dest="policy_path", required=True, help="torl_reference checkpoint")
+    p.add_argument("--dataset.root", dest="dataset_root", required=True, help="dataset it was trained on")
+    p.add_argument("--frames", type=int, default=64, help="random frames (default %(default)s)")
+    p.add_argument("--draws", type=int, default=4, help="flow-matching noise draws per frame (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_open_loop)
     p = sub.add_parser("table", help="render protocol runs in the paper's layout")
     p.add_argument("runs", nargs="+")
     p.add_argument("--out", default=None)

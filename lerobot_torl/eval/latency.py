@@ -63,7 +63,7 @@ def measure(base_path: str | Path, torl_policy_path: str | Path, stage: str = "l
     raw = preprocess_observation(observation)
     env.close()
 
-    base = LeRobotPolicyActor(base_path, task, device=device, name="base")
+    base = LeRobotPolicyActor(base_path, env.task_description, device=device, name="base")
     base_batch = base.preprocessor({**raw, "task": [env.task_description]})
 
     def base_query():

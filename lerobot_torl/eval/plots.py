@@ -43,13 +43,14 @@ def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.datasets.factory import resolve_delta_timestamps
 
-    from lerobot_torl.data.processor_steps import WRENCH_FUTURE_RESIDUAL
+    from lerobot_torl.data.processor_steps import WRENCH_FUTURE_RESIDUAL, register_training_dataset
     from lerobot_torl.eval.actors import LeRobotPolicyActor
 
-    actor = LeRobotPolicyActor(policy_path, task="", device=device, name="reference")
+    actor = LeRobotPolicyActor(policy_path, task_description="", device=device, name="reference")
     policy, horizon = actor.policy, actor.policy.config.chunk_size
     root = Path(dataset_root)
     meta_ds = LeRobotDataset("local/plots", root=root)
+    register_training_dataset(root, meta_ds.meta.fps)  # the measured future wrench comes from this dataset
     dataset = LeRobotDataset("local/plots", root=root, delta_timestamps=resolve_delta_timestamps(policy.config, meta_ds.meta))
     indices = contact_queries(root, queries, horizon)
     std = np.asarray(actor.preprocessor.steps[[type(s).__name__ for s in actor.preprocessor.steps].index(

@@ -132,22 +132,38 @@ def test_missing_wrench_stats_is_a_clear_error():
         wrench_std_from_stats({"observation.state": {"std": [1.0] * 7}})
 
 
-def test_training_dataset_registered_by_the_policy_wins_over_the_checkpoint_root(synthetic_dataset, tmp_path):
-    """Fine-tuning: the preprocessor comes from a checkpoint trained on another dataset."""
-    from lerobot.processor import TransitionKey
+def test_saved_step_holds_no_dataset_path_and_reads_the_registered_training_dataset(synthetic_dataset, tmp_path):
+    """A checkpoint's preprocessor names no machine path; loaded for fine-tuning it reads the dataset trained on."""
+    from lerobot.processor import PolicyProcessorPipeline, TransitionKey
 
+    from lerobot_torl.data import processor_steps
     from lerobot_torl.data.processor_steps import WRENCH_HISTORY, WrenchWindowsProcessorStep, register_training_dataset
 
     other = write_synthetic_dataset(tmp_path / "other", episodes=3, length=10, cameras=(), image_shape=(8, 8, 3))
-    step = WrenchWindowsProcessorStep(wrench_std=[1.0] * 12, dataset_root=str(other), fps=20)
+    trained = WrenchWindowsProcessorStep(wrench_std=[1.0] * 12, dataset_root=str(other), fps=20)
+    PolicyProcessorPipeline(steps=[trained], name="policy_preprocessor").save_pretrained(tmp_path / "proc")
+    saved = (tmp_path / "proc" / "policy_preprocessor.json").read_text()
+    assert str(other) not in saved and "dataset_root" not in saved
+    step = PolicyProcessorPipeline.from_pretrained(tmp_path / "proc", config_filename="policy_preprocessor.json").steps[0]
     batch = {TransitionKey.OBSERVATION: {},
              TransitionKey.COMPLEMENTARY_DATA: {"index": torch.tensor([45]), "episode_index": torch.tensor([1])}}
-    with pytest.raises((RuntimeError, KeyError), match="not in the dataset|do not belong"):
-        step(batch)  # frame 45 of the training dataset does not exist in the checkpoint's dataset
+    processor_steps._training_dataset.clear()  # (the suite's autouse fixture clears it again afterwards)
+    with pytest.raises(RuntimeError, match="knows no dataset"):
+        step(batch)
     register_training_dataset(synthetic_dataset, 20)
     history = step(batch)[TransitionKey.OBSERVATION][WRENCH_HISTORY][0].numpy()
     raw, _ = hand_history(1, 15, step_frames=4.0, length=30)
     np.testing.assert_allclose(history, raw - expected_wrench(1, 15), atol=1e-5)
+
+
+def test_frame_missing_from_the_table_is_named(synthetic_dataset):
+    from lerobot_torl.data.io import load_wrench_table
+    from lerobot_torl.data.wrench import WrenchWindowTable
+
+    table = WrenchWindowTable(load_wrench_table(synthetic_dataset), 20)
+    np.testing.assert_array_equal(table.rows([0, 31, 5]), [0, 31, 5])
+    with pytest.raises(KeyError, match="frame index 100000"):
+        table.rows([3, 100000])
 
 
 def test_batch_from_another_dataset_is_detected(synthetic_dataset, tmp_path):

@@ -71,3 +71,22 @@ def test_newest_learner_checkpoint_is_found_in_a_torl_online_run(tmp_path):
     (tmp_path / "empty" / "checkpoints").mkdir(parents=True)
     with pytest.raises(FileNotFoundError, match="no learner checkpoint"):
         newest_checkpoint(tmp_path / "empty")
+
+
+def test_protocol_prompts_the_policy_with_the_envs_task_description_as_lerobot_eval_does(monkeypatch):
+    """The policy was trained on the dataset's task string (the env's description): the task id is not a prompt."""
+    import gymnasium as gym
+
+    from lerobot_torl.envs import gym_id
+    from lerobot_torl.eval import actors, cli
+
+    prompts = {}
+    monkeypatch.setattr(actors, "LeRobotPolicyActor",
+                        lambda path, task_description, **kw: prompts.setdefault(path, task_description))
+    make_actor = cli.protocol_actor_factory("ckpt", "cpu", "method")
+    for task in ("coffee_cup", "latch", "egg", "full_task"):
+        prompts.clear()
+        make_actor(task)
+        env = gym.make(gym_id(task), obs_type="agent_pos", disable_env_checker=True).unwrapped
+        assert prompts["ckpt"] == env.task_description != task
+        env.close()

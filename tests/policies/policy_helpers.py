@@ -15,11 +15,11 @@ REPO_ID = "local/synthetic"
 
 # Small enough for a 2-core CPU: 32 px images (4x4 patches of 8 px per camera), 10-step horizon, 3 Euler steps.
 SMALL = dict(backbone="small", tokenizer="torl_offline", device="cpu", chunk_size=10, n_action_steps=5,
-             image_resolution=(32, 32), tokenizer_max_length=32, num_inference_steps=3)
+             image_resolution=(32, 32), num_inference_steps=3)
 SMALL_CLI = [
     "--policy.type=torl_reference", "--policy.backbone=small", "--policy.tokenizer=torl_offline",
     "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.chunk_size=10", "--policy.n_action_steps=5",
-    "--policy.image_resolution=[32,32]", "--policy.tokenizer_max_length=32", "--policy.num_inference_steps=3",
+    "--policy.image_resolution=[32,32]", "--policy.num_inference_steps=3",
 ]
 
 

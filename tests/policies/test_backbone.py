@@ -98,7 +98,7 @@ def test_openpi_style_names_are_mapped():
 
 def _small_policy(**kw):
     cfg = _features(TorlReferenceConfig(backbone="small", tokenizer="torl_offline", device="cpu", chunk_size=10,
-                                        image_resolution=(32, 32), tokenizer_max_length=32, **kw), image_size=32)
+                                        image_resolution=(32, 32), **kw), image_size=32)
     return TorlReferencePolicy(cfg)
 
 

@@ -90,18 +90,12 @@ def test_delta_round_trip_is_identity(small_policy_bundle, synthetic_dataset):
     assert not torch.allclose(delta, batch["action"], atol=1e-2)  # deltas are not the absolute chunk
 
 
-def _zero_wrench_output(policy):
-    with torch.no_grad():
-        policy.guidance.horizon.out.weight.zero_()
-        policy.guidance.horizon.out.bias.zero_()
-        policy.guidance.alpha.zero_()
-
-
-def test_alpha_zero_with_wrench_output_ignored_reduces_exactly_to_pi05_backbone(synthetic_dataset):
+@pytest.mark.parametrize("fusion", ["torl", "ta_vla", "forcevla"])
+def test_freshly_built_wrench_path_leaves_the_backbone_exactly_unchanged(fusion, synthetic_dataset):
+    """Step 0 is exactly the backbone (zero-init Pi_tac / TA-VLA projection, alpha = 0): with pi0.5 weights, pi0.5."""
     torch.manual_seed(1)
-    policy, pre, _, _ = build_small(synthetic_dataset)
+    policy, pre, _, _ = build_small(synthetic_dataset, fusion=fusion)
     batch = pre(training_batch(synthetic_dataset, policy, (2, 31)))
-    _zero_wrench_output(policy)
     policy.eval()
     x = policy.joint_target(batch)
     noise = torch.randn_like(x)
@@ -116,11 +110,13 @@ def test_alpha_zero_with_wrench_output_ignored_reduces_exactly_to_pi05_backbone(
     query = policy.reference_query(batch, noise=sample_noise)
     pi05_x = policy.model.sample_actions(images, img_masks, tokens, masks, noise=sample_noise)  # LeRobot's sampler
     assert torch.equal(query.actions, policy.from_delta(pi05_x[..., :7], batch["observation.state"])[0])
-    assert torch.equal(query.wrench_residual_normalised, pi05_x[..., 7:19])
+    if policy.config.predict_future_wrench_effective:
+        assert torch.equal(query.wrench_residual_normalised, pi05_x[..., 7:19])
 
-    # The reduction is not vacuous: a non-zero bypass changes both the loss and the sample.
+    # The identity is not vacuous: once the wrench path's last projection is non-zero, loss and sample change.
     with torch.no_grad():
-        policy.guidance.alpha.fill_(0.5)
+        last = policy.guidance.horizon.out if policy.guidance.horizon is not None else policy.guidance.bypass.proj
+        last.bias.fill_(0.5)
     assert not torch.allclose(policy.flow_losses(batch, x, noise, time), backbone)
     assert not torch.allclose(policy.reference_query(batch, noise=sample_noise).actions, query.actions)
 
@@ -341,3 +337,46 @@ def test_shipped_offline_tokenizer_is_reproducible(tmp_path):
 
     build(tmp_path)
     assert (tmp_path / "tokenizer.json").read_text() == (OFFLINE_TOKENIZER_DIR / "tokenizer.json").read_text()
+
+
+def _prompt_step(max_length: int):
+    """pi0.5's state-in-prompt step followed by our tokenizer step, as in the torl_reference preprocessor."""
+    from lerobot.policies.pi05.processor_pi05 import Pi05PrepareStateTokenizerProcessorStep
+    from lerobot.processor import DataProcessorPipeline, TransitionKey
+
+    from lerobot_torl.policies.torl_reference.processor_torl_reference import TorlTokenizerProcessorStep
+
+    pipeline = DataProcessorPipeline(
+        [Pi05PrepareStateTokenizerProcessorStep(), TorlTokenizerProcessorStep(tokenizer_name="torl_offline",
+                                                                               max_length=max_length)],
+        to_transition=lambda t: t, to_output=lambda t: t)
+
+    def tokens(task: str, state: torch.Tensor) -> torch.Tensor:
+        out = pipeline({TransitionKey.OBSERVATION: {"observation.state": state},
+                        TransitionKey.COMPLEMENTARY_DATA: {"task": [task] * state.shape[0]}})
+        return out[TransitionKey.OBSERVATION]["observation.language.tokens"]
+
+    return tokens
+
+
+def test_default_prompt_length_keeps_the_state_of_every_task():
+    from lerobot_torl.envs.tasks import TASK_DESCRIPTIONS
+    from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
+
+    length = TorlReferenceConfig(backbone="small", tokenizer="torl_offline").tokenizer_max_length
+    tokens = _prompt_step(length)
+    # Out-of-range normalised states bin to -1 / 256, the longest prompts.
+    states = torch.tensor([[-1.5] * 7, [1.5] * 7, [0.0, 0.1, -0.2, 0.3, -0.4, 0.5, -0.6]])
+    for task, description in TASK_DESCRIPTIONS.items():
+        ids = tokens(description, states)
+        assert ids.shape == (3, length)
+        # The state is at the end of the prompt: a truncated prompt would give three equal rows.
+        assert not torch.equal(ids[0], ids[1]) and not torch.equal(ids[1], ids[2]) and not torch.equal(ids[0], ids[2])
+
+
+def test_prompt_longer_than_tokenizer_max_length_is_an_error_naming_the_flag():
+    from lerobot_torl.envs.tasks import TASK_DESCRIPTIONS
+
+    tokens = _prompt_step(32)
+    with pytest.raises(ValueError, match=r"--policy.tokenizer_max_length=32.*>=62"):
+        tokens(TASK_DESCRIPTIONS["latch"], torch.zeros(1, 7))

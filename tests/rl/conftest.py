@@ -36,7 +36,7 @@ def learner_cfg():
 
 
 SMALL_REFERENCE = dict(backbone="small", tokenizer="torl_offline", device="cpu", chunk_size=10, n_action_steps=5,
-                       image_resolution=(32, 32), tokenizer_max_length=32, num_inference_steps=3)
+                       image_resolution=(32, 32), num_inference_steps=3)
 
 
 def sim_like_observation(rng, image_shape=(16, 20, 3)):

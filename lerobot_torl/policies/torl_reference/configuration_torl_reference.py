@@ -23,6 +23,12 @@ BACKBONES = ("pi05", "small")
 FUSIONS = ("torl", "ta_vla", "forcevla", "none")
 TOKENIZERS = ("paligemma", "torl_offline")
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
+# Prompt length in tokens when --policy.tokenizer_max_length is not given. pi0.5's prompt is
+# "Task: <task>, State: <7 bins>;\nAction: "; a state outside the normalised [-1, 1] (QUANTILES leaves 1 % on each
+# side) bins to "-1" or "256", three / two tokens of the shipped tokenizer instead of one. Its worst case over the
+# schema's tasks is 76 tokens (latch, every joint below its 1 % quantile); PaliGemma keeps pi0.5's 200. Too short a
+# length is an error in the tokenizer step, never a truncation.
+TOKENIZER_MAX_LENGTHS = {"paligemma": 200, "torl_offline": 80}
 # (peak, final) learning rate per backbone when --policy.optimizer_lr / --policy.scheduler_decay_lr are not given.
 LEARNING_RATES = {"pi05": (2.5e-5, 2.5e-6), "small": (5e-4, 5e-5)}
 
@@ -84,12 +90,20 @@ class TorlReferenceConfig(PI05Config):
 
     # Receding horizon: the paper executes K=10 of the H=50 reference steps (0.5 s at 20 Hz).
     n_action_steps: int = 10
+    # Scale of the flow's starting noise when sampling a chunk (training always uses unit noise). 1.0 is pi0.5's
+    # sampler; below 1 narrows the sampled chunks toward the flow's central one (0 = deterministic), so successive
+    # re-plans do not jump between the demonstrations' timings. An evaluation-time switch; measured in
+    # docs/reference.md (learnability ladder).
+    inference_noise_scale: float = 1.0
 
     # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone: pi05 keeps pi0.5's
     # fine-tuning values (2.5e-5 -> 2.5e-6); small trains from scratch and needs ~20x more (5e-4 -> 5e-5): at
     # pi0.5's values the demo's 1200-step small run ended at action_loss 1.2, at ~5e-4 a latch run reached 0.09.
     optimizer_lr: float | None = None
     scheduler_decay_lr: float | None = None
+    # Tokens of the pi0.5 prompt (task + binned state). None picks by tokenizer (TOKENIZER_MAX_LENGTHS); a prompt
+    # longer than this is an error in the tokenizer step (pi0.5 would silently cut the state off its end).
+    tokenizer_max_length: int | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -105,6 +119,12 @@ class TorlReferenceConfig(PI05Config):
         peak, final = LEARNING_RATES.get(self.backbone, LEARNING_RATES["pi05"])
         self.optimizer_lr = peak if self.optimizer_lr is None else self.optimizer_lr
         self.scheduler_decay_lr = final if self.scheduler_decay_lr is None else self.scheduler_decay_lr
+        if self.tokenizer_max_length is None:
+            self.tokenizer_max_length = TOKENIZER_MAX_LENGTHS.get(self.tokenizer, TOKENIZER_MAX_LENGTHS["paligemma"])
+        if not 0.0 <= self.inference_noise_scale <= 1.0:
+            raise ValueError(f"--policy.inference_noise_scale must be in [0, 1], got {self.inference_noise_scale}")
+        if self.tokenizer_max_length < 1:
+            raise ValueError(f"--policy.tokenizer_max_length must be >= 1, got {self.tokenizer_max_length}")
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)

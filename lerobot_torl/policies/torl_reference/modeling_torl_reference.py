@@ -44,7 +44,7 @@ from lerobot_torl.data.processor_steps import (
 )
 from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history
 
-from . import processor_torl_reference  # noqa: F401 - registers torl_tokenizer_processor for pipeline loading
+from .processor_torl_reference import check_dataset_fps  # also registers torl_tokenizer_processor for loading
 from .backbone import TorlBackbone, load_pretrained_backbone
 from .configuration_torl_reference import STATE_DIM, WRENCH_KEY, TorlReferenceConfig
 from .wrench_modules import WrenchGuidance
@@ -127,8 +127,9 @@ class TorlReferencePolicy(PI05Policy):
         self._register_stats(dataset_stats)
         dataset_meta = kwargs.get("dataset_meta")
         if config.uses_wrench and getattr(dataset_meta, "root", None) is not None:
-            # lerobot-train: the wrench windows come from the dataset being trained on, even when the
-            # preprocessor was loaded from a checkpoint trained elsewhere (fine-tuning).
+            # lerobot-train: the wrench windows come from the dataset being trained on, also when the
+            # preprocessor is loaded from a checkpoint trained elsewhere (fine-tuning, resume).
+            check_dataset_fps(dataset_meta.fps, config)
             register_training_dataset(dataset_meta.root, dataset_meta.fps)
         logger.info(
             "torl_reference: backbone=%s fusion=%s tokenizer=%s joint_dim=%d wrench params=%d",
@@ -354,6 +355,7 @@ class TorlReferencePolicy(PI05Policy):
         bsize = prefix.shape[0]
         if noise is None:
             noise = self.model.sample_noise((bsize, self.config.chunk_size, self.config.max_action_dim), prefix.device)
+            noise = noise * self.config.inference_noise_scale
 
         def velocity(x_t, timestep):
             v_t = self.model.denoise_step(prefix_pad_masks=valid, past_key_values=past_key_values, x_t=x_t,

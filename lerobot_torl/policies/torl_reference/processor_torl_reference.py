@@ -25,7 +25,11 @@ from lerobot.processor import (
     make_policy_processor_pipelines,
 )
 
-from lerobot_torl.data.processor_steps import WrenchWindowsProcessorStep, wrench_std_from_stats
+from lerobot_torl.data.processor_steps import (
+    WrenchWindowsProcessorStep,
+    register_training_dataset,
+    wrench_std_from_stats,
+)
 
 if TYPE_CHECKING:  # annotation only: lerobot_torl.registry may import this while the config module initialises
     from .configuration_torl_reference import TorlReferenceConfig
@@ -68,11 +72,34 @@ class TorlTokenizerProcessorStep(TokenizerProcessorStep):
             self._loaded_by_name = True
         super().__post_init__()
 
+    def _tokenize_text(self, text: str | list[str]) -> dict[str, torch.Tensor]:
+        """LeRobot's tokenisation, but a prompt longer than ``max_length`` is an error instead of a truncation.
+
+        pi0.5's prompt ends with the binned robot state: truncating it drops the state, so different states
+        give identical tokens and the policy acts blind to its own joints.
+        """
+        texts = [text] if isinstance(text, str) else list(text)
+        lengths = [len(ids) for ids in self.input_tokenizer(texts)["input_ids"]]
+        longest = max(range(len(texts)), key=lengths.__getitem__, default=None)
+        if longest is not None and lengths[longest] > self.max_length:
+            raise ValueError(
+                f"the prompt {texts[longest]!r} is {lengths[longest]} tokens but --policy.tokenizer_max_length="
+                f"{self.max_length}: pi0.5 would cut off its end (the robot state). Train with "
+                f"--policy.tokenizer_max_length>={lengths[longest]} (or leave it unset for the tokenizer's default)"
+            )
+        return super()._tokenize_text(text)
+
     def get_config(self) -> dict[str, Any]:
         config = super().get_config()
         if getattr(self, "_loaded_by_name", False):
             config["tokenizer_name"] = self.tokenizer_name
         return config
+
+
+def check_dataset_fps(fps: float, config: TorlReferenceConfig) -> None:
+    if abs(float(fps) - config.control_fps) > 1e-6:
+        raise ValueError(f"dataset fps {fps} != --policy.control_fps={config.control_fps}; the deployment "
+                         "wrench history would not match the training one")
 
 
 def make_torl_reference_pre_post_processors(
@@ -85,15 +112,12 @@ def make_torl_reference_pre_post_processors(
     if config.uses_wrench:
         # lerobot-train passes dataset_meta only to reward models; make_policy leaves it on the config.
         dataset_meta = dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
-        root = getattr(dataset_meta, "root", None)
-        fps = getattr(dataset_meta, "fps", None)
-        if fps is not None and abs(float(fps) - config.control_fps) > 1e-6:
-            raise ValueError(f"dataset fps {fps} != --policy.control_fps={config.control_fps}; the deployment "
-                             "wrench history would not match the training one")
+        if dataset_meta is not None:
+            check_dataset_fps(dataset_meta.fps, config)
+            register_training_dataset(dataset_meta.root, dataset_meta.fps)
         input_steps.append(
             WrenchWindowsProcessorStep(
                 wrench_std=wrench_std_from_stats(dataset_stats),
-                dataset_root=None if root is None else str(root),
                 fps=config.control_fps,
                 history_len=config.wrench_history_len,
                 history_window_s=config.wrench_history_window_s,

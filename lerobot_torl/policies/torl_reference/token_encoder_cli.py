@@ -48,6 +48,8 @@ def train(args: argparse.Namespace) -> Path:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
 
+    from lerobot_torl.data.processor_steps import register_training_dataset
+
     from .modeling_torl_reference import TorlReferencePolicy
     from .token_encoder import TokenEncoderConfig, VLATokenEncoder
 
@@ -67,6 +69,7 @@ def train(args: argparse.Namespace) -> Path:
     preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(args.policy_path),
                                                preprocessor_overrides={"device_processor": {"device": str(device)}})
     dataset = LeRobotDataset(args.dataset_repo_id, root=args.dataset_root)
+    register_training_dataset(args.dataset_root, dataset.meta.fps)  # the batches' wrench windows come from it
     loader = torch.utils.data.DataLoader(dataset, batch_size=args.batch_size, shuffle=True, drop_last=True,
                                          num_workers=args.num_workers)
     if len(loader) == 0:

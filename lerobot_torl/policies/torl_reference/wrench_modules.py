@@ -81,7 +81,11 @@ class SoftMoE(nn.Module):
 
 
 class HorizonProjection(nn.Module):
-    """Pi_tac: H learned queries cross-attend over F_t (prefix mask applied), then project to d_ae."""
+    """Pi_tac: H learned queries cross-attend over F_t (prefix mask applied), then project to d_ae.
+
+    The output projection starts at zero, so a freshly added wrench path leaves the backbone's velocity
+    untouched (with pi0.5 weights the step-0 model is exactly pi0.5); it still receives a gradient at step 0.
+    """
 
     def __init__(self, d_vl: int, d_ae: int, horizon: int, num_heads: int):
         super().__init__()
@@ -89,6 +93,8 @@ class HorizonProjection(nn.Module):
         self.norm = nn.LayerNorm(d_vl)
         self.attn = nn.MultiheadAttention(d_vl, num_heads, batch_first=True)
         self.out = nn.Linear(d_vl, d_ae)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
 
     def forward(self, features: Tensor, valid: Tensor) -> Tensor:
         kv = self.norm(features)
@@ -98,12 +104,18 @@ class HorizonProjection(nn.Module):
 
 
 class TokenToHorizon(nn.Module):
-    """P^H_tac: project z_tac to d_ae and add learned horizon embeddings -> (B, H, d_ae)."""
+    """P^H_tac: project z_tac to d_ae and add learned horizon embeddings -> (B, H, d_ae).
 
-    def __init__(self, d_vl: int, d_ae: int, horizon: int):
+    ``zero_init``: start at exactly zero (used where no alpha gate does it, TA-VLA), like ``HorizonProjection``.
+    """
+
+    def __init__(self, d_vl: int, d_ae: int, horizon: int, zero_init: bool = False):
         super().__init__()
         self.proj = nn.Linear(d_vl, d_ae)
-        self.horizon_embed = nn.Parameter(torch.randn(horizon, d_ae) * 0.02)
+        self.horizon_embed = nn.Parameter(torch.zeros(horizon, d_ae) if zero_init else torch.randn(horizon, d_ae) * 0.02)
+        if zero_init:
+            nn.init.zeros_(self.proj.weight)
+            nn.init.zeros_(self.proj.bias)
 
     def forward(self, z_tac: Tensor) -> Tensor:
         return self.proj(z_tac) + self.horizon_embed.unsqueeze(0)
@@ -134,7 +146,7 @@ class WrenchGuidance(nn.Module):
                 self.moe = ExpertMLP(d_vl, config.expert_mlp_ratio)
             self.horizon = HorizonProjection(d_vl, d_ae, config.chunk_size, config.horizon_num_heads)
         if config.fusion == "ta_vla" or config.bypass_effective:
-            self.bypass = TokenToHorizon(d_vl, d_ae, config.chunk_size)
+            self.bypass = TokenToHorizon(d_vl, d_ae, config.chunk_size, zero_init=not config.bypass_effective)
         if config.bypass_effective:
             self.alpha = nn.Parameter(torch.zeros(()))
 

@@ -1,0 +1,36 @@
+"""``torl-eval open-loop``: a checkpoint's action error on its training frames vs the demonstrator's gap."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "policies"))
+
+from policy_helpers import build_small  # noqa: E402
+
+
+def test_open_loop_report_measures_the_policy_against_the_demonstrations(synthetic_dataset, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_torl.eval.open_loop import open_loop_report
+
+    torch.manual_seed(0)
+    policy, pre, post, _ = build_small(synthetic_dataset)
+    for part in (policy, pre, post):
+        part.save_pretrained(tmp_path / "policy")
+    report = open_loop_report(tmp_path / "policy", synthetic_dataset, frames=6, draws=2, seed=3)
+    assert report.frames == 6 and report.draws == 2
+    for row in (report.first_error, report.chunk_error, report.spread, report.expert_gap):
+        assert row.shape == (7,) and np.all(np.isfinite(row)) and np.all(row >= 0)
+    # The expert's gap is read off the very frames the report picked: |demonstrated a_0 - state|.
+    dataset = LeRobotDataset("local/synthetic", root=synthetic_dataset)
+    picks = np.random.default_rng(3).choice(len(dataset), size=6, replace=False)
+    gaps = [np.abs(dataset[int(i)]["action"].numpy() - dataset[int(i)]["observation.state"].numpy()) for i in picks]
+    np.testing.assert_allclose(report.expert_gap, np.median(gaps, axis=0), rtol=1e-6)
+    # An untrained policy samples different chunks for different noise draws.
+    assert report.spread.max() > 0
+    assert "expert command - state" in report.table()
