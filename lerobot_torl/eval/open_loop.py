@@ -64,11 +64,10 @@ def open_loop_report(policy_path: str | Path, dataset_root: str | Path, frames: 
         demo = item["action"].numpy()  # (H, 7) absolute targets
         valid = ~item["action_is_pad"].numpy()
         state = item[schema.STATE].numpy().reshape(-1)
-        samples = []
-        for _ in range(draws):
-            noise = torch.randn((1, policy.config.chunk_size, policy.config.max_action_dim), generator=generator)
-            samples.append(policy.reference_query(batch, noise=noise.to(device)).actions_absolute[0].cpu().numpy())
-        samples = np.stack(samples)  # (draws, H, 7)
+        # All draws in one query: the frame repeated along the batch, one noise per row (one prefix pass).
+        repeated = {k: (v.repeat_interleave(draws, 0) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+        noise = torch.randn((draws, policy.config.chunk_size, policy.config.max_action_dim), generator=generator)
+        samples = policy.reference_query(repeated, noise=noise.to(device)).actions_absolute.cpu().numpy()  # (draws, H, 7)
         executed = valid[:steps]
         first.append(np.abs(samples[:, 0] - demo[0]).mean(0))
         chunk.append(np.abs(samples[:, :steps][:, executed] - demo[:steps][executed]).mean((0, 1)))

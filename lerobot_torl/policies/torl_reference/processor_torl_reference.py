@@ -25,11 +25,7 @@ from lerobot.processor import (
     make_policy_processor_pipelines,
 )
 
-from lerobot_torl.data.processor_steps import (
-    WrenchWindowsProcessorStep,
-    register_training_dataset,
-    wrench_std_from_stats,
-)
+from lerobot_torl.data.processor_steps import WrenchWindowsProcessorStep, wrench_std_from_stats
 
 if TYPE_CHECKING:  # annotation only: lerobot_torl.registry may import this while the config module initialises
     from .configuration_torl_reference import TorlReferenceConfig
@@ -110,11 +106,12 @@ def make_torl_reference_pre_post_processors(
     steps = make_default_policy_processor_steps(config, dataset_stats)
     input_steps: list[ProcessorStep] = [steps.rename_observations, steps.add_batch_dim]
     if config.uses_wrench:
-        # lerobot-train passes dataset_meta only to reward models; make_policy leaves it on the config.
+        # lerobot-train passes dataset_meta only to reward models; make_policy leaves it on the config. The
+        # policy itself registers that dataset as the wrench windows' source (it also sees it when the processors
+        # come from a checkpoint's JSON and this factory never runs).
         dataset_meta = dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
         if dataset_meta is not None:
             check_dataset_fps(dataset_meta.fps, config)
-            register_training_dataset(dataset_meta.root, dataset_meta.fps)
         input_steps.append(
             WrenchWindowsProcessorStep(
                 wrench_std=wrench_std_from_stats(dataset_stats),
