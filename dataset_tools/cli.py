@@ -82,8 +82,19 @@ def _cmd_plot(args) -> int:
     from dataset_tools.common import resolve_dataset
     from dataset_tools.plot import plot_episode
 
-    out = plot_episode(resolve_dataset(args.dataset), args.episode, args.out or f"episode_{args.episode:03d}_wrench.png")
+    out = plot_episode(resolve_dataset(args.dataset), args.episode, args.out or f"episode_{args.episode:03d}_wrench.png",
+                       frame=args.frame)
     print(f"wrote {out}")
+    return EXIT_OK
+
+
+def _cmd_viz(args) -> int:
+    from dataset_tools.common import resolve_dataset
+    from dataset_tools.viz import visualize_episode
+
+    out = visualize_episode(resolve_dataset(args.dataset), args.episode, save=args.save)
+    if out is not None:
+        print(f"wrote {out} (open it with: rerun {out})")
     return EXIT_OK
 
 
@@ -140,11 +151,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dataset", metavar="PATH_OR_REPO")
     p.set_defaults(func=_cmd_stats)
 
-    p = sub.add_parser("plot", help="PNG of an episode's 12 wrench channels with stage bands and intervention spans, and actions")
+    p = sub.add_parser("plot", help="PNG of an episode's 12 wrench channels, actions, stage bands, control source and taxels")
     p.add_argument("dataset", metavar="PATH_OR_REPO")
     p.add_argument("--episode", type=int, default=0)
+    p.add_argument("--frame", type=int, default=None, help="frame of the taxel heat-maps (default: the peak-force frame)")
     p.add_argument("--out", default=None, help="PNG path (default: episode_<N>_wrench.png)")
     p.set_defaults(func=_cmd_plot)
+
+    p = sub.add_parser("viz", help="an episode in the rerun viewer: LeRobot's cameras/state/action plus wrench, taxels, stage, control source")
+    p.add_argument("dataset", metavar="PATH_OR_REPO")
+    p.add_argument("--episode", type=int, default=0)
+    p.add_argument("--save", default=None, metavar="RRD", help="write a .rrd recording instead of opening the viewer")
+    p.set_defaults(func=_cmd_viz)
 
     p = sub.add_parser("push", help="push to the Hugging Face Hub with a dataset card describing the tactile schema")
     p.add_argument("dataset", metavar="PATH")

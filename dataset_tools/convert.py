@@ -73,9 +73,15 @@ def from_state(src: str | Path, out: str | Path, stage_labels=schema.DEFAULT_STA
     new_features = converted_features(features, tuple(stage_labels))
     source_column = next((c for c in INTERVENTION_SOURCES if c in features), None)
 
+    declared = tuple(state.get("shape") or ())
+
     def transform(table, path):
-        merged = column_numpy(table, schema.STATE).reshape(table.num_rows, -1)
+        # column_numpy checks every row's length; the split below indexes by name, so the width must be the names'.
+        merged = column_numpy(table, schema.STATE, path=path, expected=declared)
         n = table.num_rows
+        if merged.shape != (n, len(names)):
+            raise DatasetError(f"{path}: column {schema.STATE}: rows have shape {merged.shape[1:]}, but its "
+                               f"{len(names)} names in meta/info.json need ({len(names)},)")
         table = set_column(table, schema.STATE, vector_array(merged[:, state_cols]))
         table = set_column(table, schema.WRENCH, vector_array(merged[:, wrench_cols]))
         human = np.zeros(n, np.float32)

@@ -10,6 +10,19 @@ from lerobot_torl.data import schema
 from lerobot_torl.data.io import load_columns, read_info
 
 
+# What each robot_type the project writes is, so `info` never shows a sim recording as real-rig data.
+ROBOT_TYPES = {"piper_pika": "real rig: AgileX Piper + Pika gripper + tactile pads",
+               "piper_pika_sim": "MuJoCo sim twin of the rig, torl-sim record",
+               "piper_pika_fake_rig": "fake rig, no hardware: a dry run, not robot data"}
+
+
+def robot_description(robot_type: str | None) -> str:
+    if robot_type is None:
+        return "not recorded"
+    known = ROBOT_TYPES.get(robot_type)
+    return f"{robot_type} ({known})" if known else robot_type
+
+
 def dataset_summary(root: str | Path) -> dict:
     info = read_info(root)
     features = info["features"]
@@ -47,7 +60,7 @@ def dataset_summary(root: str | Path) -> dict:
 def format_summary(s: dict) -> str:
     lines = [
         f"dataset      {s['root']}",
-        f"episodes     {s['episodes']}   frames {s['frames']}   fps {s['fps']}   robot {s['robot_type']}",
+        f"episodes     {s['episodes']}   frames {s['frames']}   fps {s['fps']}   robot {robot_description(s['robot_type'])}",
         f"cameras      {', '.join(f'{k} ({v})' for k, v in s['cameras'].items()) or 'none'}",
         f"taxels       {'yes (8x6x3 per pad)' if s['taxels'] else 'no'}",
     ]

@@ -9,6 +9,16 @@ from lerobot_torl.data import schema
 from lerobot_torl.data.io import read_info
 
 CARD_TAGS = ["LeRobot", "tactile", "wrench", "torl-vla", "contact-rich"]
+# Fills LeRobot's card template fields that it otherwise leaves as "[More Information Needed]".
+PAPER = ("[TORL-VLA: Tactile Guided Online Reinforcement Learning for Contact-Rich Manipulation]"
+         "(https://arxiv.org/abs/2606.09337) (Zheng et al., 2026)")
+CITATION_BIBTEX = """@article{zheng2026torlvla,
+  title   = {TORL-VLA: Tactile Guided Online Reinforcement Learning for Contact-Rich Manipulation},
+  author  = {Zheng and others},
+  journal = {arXiv preprint arXiv:2606.09337},
+  year    = {2026}
+}"""
+CARD_FIELDS = {"paper": PAPER, "citation_bibtex": CITATION_BIBTEX}
 
 
 def schema_description(info: dict) -> str:
@@ -52,7 +62,7 @@ def push(root: str | Path, repo_id: str, dry_run: bool = False, private: bool | 
 
     dataset = LeRobotDataset(repo_id, root=root, download_videos=False)
     dataset.push_to_hub(tags=CARD_TAGS, license=license, private=private, push_videos=push_videos,
-                        dataset_description=description)
+                        dataset_description=description, **CARD_FIELDS)
     return files
 
 
@@ -62,6 +72,6 @@ def card_text(root: str | Path, repo_id: str, license: str = "apache-2.0") -> st
     info = read_info(root)
     card = create_lerobot_dataset_card(
         tags=CARD_TAGS[1:], dataset_info=DatasetInfo.from_dict(info), license=license, repo_id=repo_id,
-        dataset_description=schema_description(info),
+        dataset_description=schema_description(info), **CARD_FIELDS,
     )
     return str(card)

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from lerobot_torl.data.io import column_to_numpy, data_files, read_info, staged_output
+from lerobot_torl.data.io import check_table_shapes, column_to_numpy, data_files, read_info, staged_output
 
 TableTransform = Callable[["pa.Table", Path], "pa.Table"]  # noqa: F821 - pyarrow imported lazily
 
@@ -43,6 +43,9 @@ def rewrite_dataset(src: Path, out: Path, new_features: dict, transform: TableTr
             missing = [n for n in arrow_schema.names if n not in table.column_names]
             if missing:
                 raise ValueError(f"{path}: edit produced no column(s) {missing}")
+            # arrow casts a (6, 8, 3) grid into an (8, 6, 3) Array3D without complaint; LeRobot would then
+            # read it reshaped, so every column must already have its declared shape.
+            check_table_shapes(table, new_features, path)
             table = table.select(arrow_schema.names).cast(arrow_schema)
             pq.write_table(table, stage / path.relative_to(src), compression="snappy")
         info["features"] = new_features
@@ -56,9 +59,9 @@ def _jsonable_features(info: dict) -> dict:
     return info
 
 
-def column_numpy(table, name: str) -> np.ndarray:
-    """A fixed-width numeric column of an arrow table as an (N, D) or (N,) numpy array."""
-    return column_to_numpy(table.column(name))
+def column_numpy(table, name: str, path: Path | None = None, expected: tuple[int, ...] | None = None) -> np.ndarray:
+    """A numeric column of an arrow table as (N,) or (N, *shape); every row checked (``expected``: its shape)."""
+    return column_to_numpy(table.column(name), name=name, path=path, expected=expected)
 
 
 def vector_array(values: np.ndarray, dtype=np.float32):

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_torl.data import schema
-from lerobot_torl.data.io import DatasetError, load_columns, read_info
+from lerobot_torl.data.io import ColumnShapeError, DatasetError, load_columns, read_info
 
 LEROBOT_INDEX_COLUMNS = {
     "timestamp": ("float32", (1,)),
@@ -104,6 +104,19 @@ class _Checker:
         if len(rows) > self.max_per_check:
             self.problems.append(Problem(check, f"{len(rows) - self.max_per_check} more frame(s) with this problem", column=column))
 
+    @staticmethod
+    def _locate(path: Path, row: int | None) -> dict:
+        """episode and frame of row ``row`` of one data file (empty when they cannot be read)."""
+        import pyarrow.parquet as pq
+
+        if row is None:
+            return {}
+        try:
+            table = pq.read_table(path, columns=["episode_index", "frame_index"])
+            return {"episode": int(table.column("episode_index")[row].as_py()), "frame": int(table.column("frame_index")[row].as_py())}
+        except Exception:  # noqa: BLE001 - the location is a courtesy; the problem is reported either way
+            return {}
+
     # -- metadata ---------------------------------------------------------------------------------------
     def check_features(self, features: dict) -> None:
         expected = expected_features(features)
@@ -118,11 +131,22 @@ class _Checker:
                 self.add("shape", f"shape {tuple(got.get('shape', ()))}, expected {tuple(want['shape'])}", column=key)
             if key in (schema.STATE, schema.WRENCH, schema.ACTION) and list(got.get("names") or []) != list(want["names"]):
                 self.add("names", f"names {got.get('names')}, expected {want['names']}", column=key)
+        first_camera = None
         for key in features:
             if key.startswith(schema.IMAGE_PREFIX):
                 shape = tuple(features[key].get("shape", ()))
+                video = features[key].get("info") or {}
+                stored = tuple(video.get(k) for k in ("video.height", "video.width", "video.channels"))
                 if len(shape) != 3 or shape[2] != 3:
                     self.add("shape", f"image shape {shape}, expected (H, W, 3)", column=key)
+                elif first_camera is not None and shape != first_camera[1]:
+                    self.add("shape", f"image shape {shape}, but {first_camera[0]} has {first_camera[1]}; the schema "
+                                      "expects one image shape for every camera", column=key)
+                elif features[key].get("dtype") == "video" and None not in stored and stored != shape:
+                    self.add("shape", f"videos are encoded as (H, W, C) = {stored} (features['{key}']['info']), "
+                                      f"meta/info.json declares {shape}", column=key)
+                if first_camera is None and len(shape) == 3:
+                    first_camera = (key, shape)
             if key not in expected and key not in LEROBOT_INDEX_COLUMNS:
                 hint = f"; known cameras are {list(schema.CAMERAS)}" if key.startswith(schema.IMAGE_PREFIX) else ""
                 self.add("extra_column", f"not part of the schema{hint}", column=key)
@@ -154,14 +178,14 @@ class _Checker:
             if entry is None:
                 self.add("stats", "no statistics for this column; run `torl-dataset stats`", column=key)
                 continue
-            dim = int(np.prod(features[key]["shape"]))
+            want = tuple(features[key]["shape"])
             for stat in STATS_REQUIRED:
                 if stat not in entry:
                     self.add("stats", f"statistic '{stat}' missing", column=key)
                     continue
                 value = np.asarray(entry[stat], dtype=np.float64)
-                if value.size != dim:
-                    self.add("stats", f"'{stat}' has {value.size} values, expected {dim}", column=key)
+                if value.shape != want:
+                    self.add("stats", f"'{stat}' has shape {value.shape}, expected {want} (the column's shape)", column=key)
                 elif not np.all(np.isfinite(value)):
                     self.add("stats", f"'{stat}' is not finite", column=key)
 
@@ -174,10 +198,16 @@ class _Checker:
         def unreadable(path: Path, reason: str) -> None:
             self.add("unreadable_file", reason.removeprefix(f"{path}: "), file=str(path))
 
+        def bad_shape(path: Path, column: str, error: ColumnShapeError) -> None:
+            self.add("shape", str(error).removeprefix(f"{path}: column {column}: "), column=column, file=str(path),
+                     **self._locate(path, error.row))
+
         try:
-            cols = load_columns(self.root, numeric, on_unreadable=unreadable)
+            cols = load_columns(self.root, numeric, on_unreadable=unreadable, on_bad_column=bad_shape)
         except DatasetError as exc:
             self.add("unreadable_file", str(exc))
+            return 0, 0
+        if "index" not in cols:
             return 0, 0
         n = len(cols["index"])
         if n == 0:
@@ -186,13 +216,10 @@ class _Checker:
         frame = cols.get("frame_index", np.arange(n)).reshape(n)
 
         for key in numeric:
+            if key not in cols:  # its shape was already reported; its values cannot be trusted
+                continue
             values = cols[key]
             want_dtype = features[key]["dtype"]
-            want_shape = tuple(features[key]["shape"])
-            got_shape = values.shape[1:] if values.ndim > 1 else (1,)
-            if int(np.prod(got_shape)) != int(np.prod(want_shape)):
-                self.add("shape", f"stored values have shape {got_shape}, meta/info.json says {want_shape}", column=key)
-                continue
             if want_dtype != "bool" and np.dtype(values.dtype) != np.dtype(want_dtype):
                 self.add("dtype", f"stored as {values.dtype}, meta/info.json says {want_dtype}", column=key)
             if np.issubdtype(values.dtype, np.floating):
@@ -201,7 +228,7 @@ class _Checker:
                 if bad.any():
                     self.add_rows("non_finite", key, bad, episode, frame, "NaN or Inf value (expected finite numbers)")
 
-        if schema.WRENCH in cols and cols[schema.WRENCH].reshape(n, -1).shape[1] == schema.WRENCH_DIM:
+        if schema.WRENCH in cols and cols[schema.WRENCH].shape[1:] == (schema.WRENCH_DIM,):
             w = cols[schema.WRENCH].reshape(n, 2, 6)
             force_bad = np.nan_to_num(np.abs(w[:, :, :3]), nan=0.0).max(axis=(1, 2)) > schema.WRENCH_OUTLIER_FORCE_N
             torque_bad = np.nan_to_num(np.abs(w[:, :, 3:]), nan=0.0).max(axis=(1, 2)) > schema.WRENCH_OUTLIER_TORQUE_NM
@@ -223,7 +250,41 @@ class _Checker:
                           f"stage value outside 0..{len(labels) - 1} ({', '.join(labels)})")
 
         self.check_time(cols, n, episode, frame, float(info["fps"]))
+        self.check_stored_images(features)
         return len(np.unique(episode)), n
+
+    def check_stored_images(self, features: dict) -> None:
+        """Images stored in the parquet files (dtype image) have the declared (H, W, 3), read from each file's header."""
+        import io
+
+        import pyarrow.parquet as pq
+        from PIL import Image
+
+        keys = [k for k, v in features.items() if k.startswith(schema.IMAGE_PREFIX) and v.get("dtype") == "image"]
+        if not keys:
+            return
+        for path in sorted((self.root / "data").glob("**/*.parquet")):
+            try:
+                table = pq.read_table(path, columns=[*keys, "episode_index", "frame_index"])
+            except Exception:  # noqa: BLE001 - an unreadable file is already reported by check_data
+                continue
+            episode = table.column("episode_index").to_pylist()
+            frame = table.column("frame_index").to_pylist()
+            for key in keys:
+                want = tuple(features[key]["shape"])
+                for row, cell in enumerate(table.column(key).to_pylist()):
+                    data = cell.get("bytes") if isinstance(cell, dict) else None
+                    if not data:
+                        continue
+                    try:
+                        with Image.open(io.BytesIO(data)) as image:  # reads the header only, no decode
+                            found = (image.height, image.width, len(image.getbands()))
+                    except Exception as exc:  # noqa: BLE001 - PIL raises several types for broken images
+                        self.add("image", f"unreadable image ({exc})", column=key, file=str(path), episode=episode[row], frame=frame[row])
+                        continue
+                    if found != want:
+                        self.add("shape", f"image has (H, W, C) = {found}, meta/info.json declares {want}",
+                                 column=key, file=str(path), episode=episode[row], frame=frame[row])
 
     def check_time(self, cols: dict, n: int, episode: np.ndarray, frame: np.ndarray, fps: float) -> None:
         if "timestamp" not in cols:

@@ -5,6 +5,12 @@ that build on ``lerobot.policies`` register when that package is imported, see `
 Run ``torl-doctor`` to see what was registered and why anything was not.
 """
 
-from lerobot_torl.registry import register_all
+import os
+
+# LeRobot's CLIs (lerobot-record with our robot, lerobot-edit-dataset) encode AV1 with SVT-AV1, which prints ~70
+# info lines per video file; 1 keeps its errors. Set before any encoder starts; an explicit SVT_LOG wins.
+os.environ.setdefault("SVT_LOG", "1")
+
+from lerobot_torl.registry import register_all  # noqa: E402
 
 REGISTRATION_RESULTS = register_all(defer_policy_modules=True)

@@ -43,6 +43,9 @@ class Preset:
     trials: int  # protocol trials per task and method (the paper uses 30)
     policy_chunk: int = 50  # H
     policy_n_action_steps: int = 10  # K, receding horizon
+    # How torl-online routes the refiner: the stage estimator + gate (as deployed), or the twin's stage label
+    # where the preset's estimator is too briefly trained to be confident (quick: 2 epochs; pipeline check only).
+    online_routing: str = "estimator"
 
 
 PRESETS = {
@@ -54,7 +57,8 @@ PRESETS = {
                       online_total_chunks=300, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
     "quick": Preset("quick", episodes_per_task=1, image_size=(32, 40), train_steps=6, batch_size=2,
                     token_encoder_steps=4, stage_epochs=2, online_warmup_chunks=4, online_warmup_updates=8,
-                    online_total_chunks=8, online_variants=("torl",), trials=1, policy_chunk=20),
+                    online_total_chunks=8, online_variants=("torl",), trials=1, policy_chunk=20,
+                    online_routing="ground_truth"),
 }
 
 METHOD_NAMES = {"none": "pi0.5 (fusion=none)", "torl": "TORL-VLA w/o RL (fusion=torl)", "refined": "TORL-VLA (latch refined)"}
@@ -101,8 +105,9 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
         "--steps", preset.token_encoder_steps, "--batch-size", preset.batch_size, "--d-model", 64)],
         estimate_s=20 + preset.token_encoder_steps * 0.1)
     pipeline.add("train stage estimator", [
+        # z_vla stream from the reference the estimator is deployed with (one reference query per chunk)
         python_cli("torl-stage", "train", "--dataset_root", merged, "--output", out / "stage_estimator",
-                   "--no_vla_token", "--epochs", preset.stage_epochs),
+                   "--reference_path", reference, "--token_encoder_path", out / "token_encoder", "--epochs", preset.stage_epochs),
     ], estimate_s=20 + preset.stage_epochs)
     online_runs = {}
     for variant in preset.online_variants:
@@ -110,6 +115,7 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
         pipeline.add(f"online refinement latch ({variant})", [python_cli(
             "torl-online", "--env.type=torl_latchbox", "--env.task=latch", f"--env.reference_path={reference}",
             f"--env.token_encoder_path={out / 'token_encoder'}", f"--env.image_height={h}", f"--env.image_width={w}",
+            f"--env.estimator_path={out / 'stage_estimator'}" if preset.online_routing == "estimator" else "--env.routing=ground_truth",
             "--stage=latch_lock",
             f"--variant={variant}", f"--output_dir={online_runs[variant]}",
             f"--schedule.warmup_chunks={preset.online_warmup_chunks}",
@@ -133,7 +139,8 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
         "--out", out / "latency.md")], estimate_s=60)
     pipeline.add("diagnostic plots (Figs. 9, 11, 13)", [python_cli(
         "torl-eval", "plots", f"--policy.path={reference}", f"--dataset.root={merged}",
-        "--estimator", out / "stage_estimator", "--episode", preset.episodes_per_task, "--out", out / "plots")], estimate_s=30)
+        "--estimator", out / "stage_estimator", "--token-encoder", out / "token_encoder", "--episode", preset.episodes_per_task,
+        "--out", out / "plots")], estimate_s=30)
     pipeline.add("report", [[sys.executable, "-m", "lerobot_torl.demo", "report", "--out", str(out),
                              "--preset", preset.name]], estimate_s=20)
     return pipeline

@@ -25,6 +25,40 @@ find_python() {
     return 1
 }
 
+# LeRobot decodes dataset videos with torchcodec, which needs FFmpeg's shared libraries (LeRobot's install guide
+# has an "install ffmpeg" step). Without them every dataset load prints a ~100-line traceback and falls back to PyAV.
+# As root with apt this installs the newest libav* packages the distribution has (Debian 12: FFmpeg 5.1; torchcodec
+# supports 4-8); otherwise, or when that did not help, it prints one line saying what to install.
+ffmpeg_libs() {
+    local python="$1" libs="" lib
+    "$python" -c "import torchcodec.decoders" >/dev/null 2>&1 && return 0
+    local hint="install FFmpeg's shared libraries (Debian/Ubuntu: 'sudo apt-get install ffmpeg'; conda: 'conda install -c conda-forge \"ffmpeg<8\"'), then rerun; until then LeRobot decodes videos with PyAV, slower, after a long torchcodec traceback"
+    if [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null 2>&1; then
+        echo "bootstrap: torchcodec cannot load FFmpeg: $hint" >&2
+        return 0
+    fi
+    apt-get update -qq >/dev/null 2>&1 || true
+    for lib in libavcodec libavformat libavutil libavfilter libavdevice libswscale libswresample; do
+        libs="$libs $(apt-cache pkgnames "$lib" 2>/dev/null | grep -E "^$lib[0-9]+$" | sort -V | tail -1)"
+    done
+    if [ -z "${libs// /}" ]; then
+        echo "bootstrap: torchcodec cannot load FFmpeg and apt knows no libavcodec package: $hint" >&2
+        return 0
+    fi
+    echo "bootstrap: installing FFmpeg shared libraries for torchcodec:$libs"
+    if ! DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $libs >/dev/null 2>&1; then
+        echo "bootstrap: 'apt-get install$libs' failed: $hint" >&2
+    elif ! "$python" -c "import torchcodec.decoders" >/dev/null 2>&1; then
+        echo "bootstrap: torchcodec still cannot load FFmpeg after installing$libs (it supports FFmpeg 4-8): $hint" >&2
+    fi
+    return 0
+}
+
+if [ "${1:-}" = "--check-ffmpeg" ]; then
+    ffmpeg_libs "$venv/bin/python"
+    exit 0
+fi
+
 if [ "${1:-}" = "--find-python" ]; then
     find_python || { echo "bootstrap: no Python >= 3.12 found" >&2; exit 1; }
     exit 0
@@ -52,21 +86,4 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "$want" > "$stamp"
 fi
 
-# LeRobot decodes dataset videos with torchcodec, which needs FFmpeg's shared libraries (LeRobot's install guide
-# has an "install ffmpeg" step). Without them every dataset load prints a long traceback and falls back to PyAV.
-if ! "$venv/bin/python" -c "import torchcodec.decoders" >/dev/null 2>&1; then
-    libs=""
-    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-        apt-get update -qq >/dev/null 2>&1 || true
-        for lib in libavcodec libavformat libavutil libavfilter libavdevice libswscale libswresample; do
-            libs="$libs $(apt-cache pkgnames "$lib" 2>/dev/null | grep -E "^$lib[0-9]+$" | sort -V | tail -1)"
-        done
-    fi
-    if [ -n "${libs// /}" ]; then
-        echo "bootstrap: installing FFmpeg shared libraries for torchcodec:$libs"
-        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $libs >/dev/null \
-            || echo "bootstrap: apt-get could not install$libs; video datasets will decode with PyAV" >&2
-    else
-        echo "bootstrap: torchcodec cannot load FFmpeg; install FFmpeg's shared libraries (e.g. 'sudo apt-get install ffmpeg') for fast video decoding" >&2
-    fi
-fi
+ffmpeg_libs "$venv/bin/python"

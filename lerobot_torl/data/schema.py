@@ -25,6 +25,8 @@ ACTION_NAMES = STATE_NAMES  # absolute joint/gripper targets, same names and uni
 PADS = ("left", "right")
 WRENCH_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
 WRENCH_NAMES = tuple(f"{pad}.{axis}" for pad in PADS for axis in WRENCH_AXES)
+# Where each pad's normal force (its fz, pressing into the object) sits in a wrench row.
+PAD_NORMAL_INDICES = tuple(WRENCH_NAMES.index(f"{pad}.fz") for pad in PADS)
 TAXEL_SHAPE = (8, 6, 3)  # rows x cols x (fx, fy, fz) in the pad frame, N
 TAXEL_NAMES = ("row", "col", "axis")
 
@@ -137,9 +139,9 @@ class Frame:
 
     def to_lerobot(self, task: str) -> dict:
         frame = {
-            STATE: np.asarray(self.state, dtype=np.float32).reshape(STATE_DIM),
-            WRENCH: np.asarray(self.wrench, dtype=np.float32).reshape(WRENCH_DIM),
-            ACTION: np.asarray(self.action, dtype=np.float32).reshape(ACTION_DIM),
+            STATE: _exact(STATE, self.state, (STATE_DIM,)),
+            WRENCH: _exact(WRENCH, self.wrench, (WRENCH_DIM,)),
+            ACTION: _exact(ACTION, self.action, (ACTION_DIM,)),
             IS_INTERVENTION: np.array([1.0 if self.is_intervention else 0.0], dtype=np.float32),
             STAGE: np.array([int(self.stage)], dtype=np.int64),
             REWARD: np.array([float(self.reward)], dtype=np.float32),
@@ -150,5 +152,14 @@ class Frame:
             frame[image_key(camera)] = image
         if self.taxels is not None:
             for pad in PADS:
-                frame[tactile_key(pad)] = np.asarray(self.taxels[pad], dtype=np.float32).reshape(TAXEL_SHAPE)
+                frame[tactile_key(pad)] = _exact(tactile_key(pad), self.taxels[pad], TAXEL_SHAPE)
         return frame
+
+
+def _exact(key: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as float32 of exactly ``shape``: reshaping would store a (6, 8, 3) taxel grid as a scrambled (8, 6, 3)."""
+    array = np.asarray(value, dtype=np.float32)
+    if array.shape != shape:
+        names = f" ({', '.join(TAXEL_NAMES)})" if shape == TAXEL_SHAPE else ""
+        raise ValueError(f"{key}: got an array of shape {array.shape}, the schema expects {shape}{names}")
+    return array

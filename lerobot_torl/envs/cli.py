@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_torl.envs.tasks import TASKS
+from lerobot_torl.envs.ids import SIM_ROBOT_TYPE
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -63,7 +64,7 @@ def cmd_record(args) -> int:
     repo_id = args.repo_id or f"local/latchbox_{args.task}"
     saved, attempts, failures = 0, 0, {}
     progress = tqdm(total=args.episodes, desc=f"record {args.task}", unit="ep")
-    with DatasetWriter(args.out, repo_id, options, robot_type="piper_pika", overwrite=args.overwrite) as writer:
+    with DatasetWriter(args.out, repo_id, options, robot_type=SIM_ROBOT_TYPE, overwrite=args.overwrite) as writer:
         while saved < args.episodes and attempts < args.max_attempts:
             seed = args.seed + attempts
             attempts += 1

@@ -14,6 +14,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
+from lerobot_torl.config_errors import ConfigError, check_range
 from lerobot_torl.data import schema
 from lerobot_torl.envs.ids import EPISODE_STEPS, TASK_IDS, gym_id
 
@@ -40,11 +41,12 @@ class TorlLatchBoxEnv(EnvConfig):
 
     def __post_init__(self) -> None:
         if self.task not in TASK_IDS:
-            raise ValueError(f"--env.task={self.task!r} is not a latch-box task; expected one of {list(TASK_IDS)}")
+            raise ConfigError(f"--env.task={self.task!r} is not a latch-box task; expected one of {list(TASK_IDS)}")
         if self.fps != schema.FPS:
-            raise ValueError(f"--env.fps must be {schema.FPS} (the twin's control rate), got {self.fps}")
-        if self.episode_length is not None and self.episode_length < 1:
-            raise ValueError(f"--env.episode_length must be >= 1, got {self.episode_length}")
+            raise ConfigError(f"--env.fps must be {schema.FPS} (the twin's control rate), got {self.fps}")
+        check_range("--env.episode_length", self.episode_length, low=1, allow_none=True)
+        check_range("--env.observation_height", self.observation_height, low=16)
+        check_range("--env.observation_width", self.observation_width, low=16)
         image_shape = (self.observation_height, self.observation_width, 3)
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(schema.ACTION_DIM,)),

@@ -19,6 +19,7 @@ from typing import Iterator
 
 import numpy as np
 
+from lerobot_torl.data.schema import PAD_NORMAL_INDICES
 from lerobot_torl.envs.ik import PiperKinematics, grasp_rotation
 from lerobot_torl.envs.latchbox_env import ENV_STATE_NAMES
 from lerobot_torl.envs.model import GripperParams, SceneLayout
@@ -50,7 +51,7 @@ class Imperfection:
 
 
 def _pad_normal(wrench: np.ndarray) -> float:
-    return float(min(wrench[2], wrench[8]))
+    return float(min(wrench[i] for i in PAD_NORMAL_INDICES))
 
 
 class ScriptedExpert:

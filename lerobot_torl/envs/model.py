@@ -1,8 +1,8 @@
 """MjSpec model of the Piper + Pika rig and the latch-box scene, from primitives only.
 
 The arm uses the published Piper numbers copied into ``piper_kinematics.json`` (package data) (Menagerie /
-piper_description, MIT). The Pika-like gripper, the tactile fingertips (one box geom per taxel, the
-recipe of hardware.md §7) and the latch box are built here. No meshes: the model is small and fast to
+piper_description, MIT). The Pika-like gripper, the tactile fingertips (one box geom per taxel, each
+with its own contact force sensor) and the latch box are built here. No meshes: the model is small and fast to
 compile. Names follow the robot: ``joint1..joint6``, ``gripper_left_finger``, ``left_pad``, ``left_pad_tx_3_2``,
 cameras ``global``, ``wrist``, ``fisheye``.
 
@@ -33,6 +33,10 @@ TAXEL_HALF_THICKNESS = 0.001
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 7))
 GRIPPER_MAX_OPENING = 0.09  # Pika: 0-90 mm between the pads
 CAMERAS = ("global", "wrist", "fisheye")
+# Rolling resistance of the egg (MuJoCo rolling friction: a lever arm, m; torque = 2 mm x normal force), an
+# effective value: c_rr = 0.002 / 0.021 ~ 0.1 lumps the shell-on-table resistance with the real egg's asymmetry, which
+# makes it roll in a circle about its pointed end and rock to rest (docs/sim.md "Egg rolling resistance").
+EGG_ROLLING_FRICTION = 0.002
 
 
 def load_piper_kinematics() -> dict:
@@ -323,9 +327,11 @@ def _add_scene(spec: mujoco.MjSpec, layout: SceneLayout) -> None:
                            group=4)
     egg = world.add_body(name="egg", pos=[*layout.egg_start, 0.004 + layout.egg_ring_height + seat + 0.0005])
     egg.add_freejoint(name="egg_free")
+    # condim 6 + rolling friction EGG_ROLLING_FRICTION: without them the symmetric ellipsoid rolls on like a
+    # cylinder (~40 cm, off the table) where a real egg stops within a few cm (docs/sim.md "Egg rolling resistance").
     egg.add_geom(name="egg_shell", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=list(layout.egg_radii),
                  contype=OBJECT, conaffinity=STATIC | OBJECT | GRIPPER, mass=0.06, rgba=[0.96, 0.9, 0.78, 1],
-                 friction=[0.8, 0.005, 1e-4], condim=4, solref=[0.01, 1.0])
+                 friction=[0.8, 0.005, EGG_ROLLING_FRICTION], condim=6, solref=[0.01, 1.0])
 
 
 def build_spec(layout: SceneLayout = SceneLayout(), gripper: GripperParams = GripperParams(),

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lerobot_torl.data.schema import PAD_NORMAL_INDICES
 from lerobot_torl.envs.expert import IDX, Imperfection, ScriptedExpert
 from lerobot_torl.envs.model import SceneLayout
 from lerobot_torl.envs.physics import LatchDetent
@@ -83,7 +84,7 @@ class ScriptedSupervisor:
         """Name of the imminent failure the operator would react to, or None."""
         cfg = self.config
         wrench = np.asarray(obs["wrench"], float)
-        normal = max(wrench[2], wrench[8])
+        normal = max(wrench[i] for i in PAD_NORMAL_INDICES)
         subtask = info.get("subtask", self.task)
         limit = cfg.egg_force_limit if subtask == "egg" else cfg.force_limit
         if normal > limit:

@@ -1,7 +1,7 @@
 """The latch-box tasks: reset distributions, physics randomisation, success and named failure detectors.
 
 Each task reads the world only through ``LatchBoxPhysics`` and the last commanded action, once per
-control step, and reports a ``TaskStatus``. Failure names are those of the paper's protocol (method.md §6).
+control step, and reports a ``TaskStatus``. Failure names are those of the paper's protocol (TORL-VLA paper, appendix A.1.2).
 Stage labels are indices into ``schema.DEFAULT_STAGE_LABELS``.
 """
 

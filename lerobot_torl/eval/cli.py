@@ -2,7 +2,7 @@
 
   torl-eval protocol --policy.path=CKPT --env.type=torl_latchbox [--method NAME] [--tasks T ...] [--trials N] [--out DIR]
   torl-eval table RUN.json [RUN.json ...] [--out TABLE.md]
-  torl-eval plots --policy.path=CKPT --dataset.root=DIR [--estimator DIR] [--out DIR]
+  torl-eval plots --policy.path=CKPT --dataset.root=DIR [--estimator DIR [--token-encoder DIR]] [--out DIR]
   torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--device cuda]
   torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames 64] [--draws 4]
 
@@ -94,7 +94,8 @@ def _plots(args) -> int:
 
     paths = future_wrench_figures(args.policy_path, args.dataset_root, args.out, queries=args.queries, device=args.device)
     if args.estimator:
-        paths.append(stage_trace_figure(args.estimator, args.dataset_root, args.episode, args.out))
+        paths.append(stage_trace_figure(args.estimator, args.dataset_root, args.episode, args.out,
+                                        reference_path=args.policy_path, token_encoder_path=args.token_encoder))
     for path in paths:
         print(f"wrote {path}")
     return 0
@@ -148,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy.path", dest="policy_path", required=True, help="torl_reference checkpoint that predicts future wrench")
     p.add_argument("--dataset.root", dest="dataset_root", required=True, help="dataset in the project schema")
     p.add_argument("--estimator", default=None, help="stage estimator directory (adds stage_trace.png)")
+    p.add_argument("--token-encoder", dest="token_encoder", default=None,
+                   help="the reference's token encoder (an estimator with the z_vla stream reads it)")
     p.add_argument("--episode", type=int, default=0, help="episode of the stage trace")
     p.add_argument("--queries", type=int, default=4, help="contact query times in the Fig. 13 panel")
     p.add_argument("--device", default="cpu")

@@ -70,7 +70,12 @@ def measure(base_path: str | Path, torl_policy_path: str | Path, stage: str = "l
         with torch.inference_mode():
             base.policy.predict_action_chunk(base_batch)
 
-    deployed = TorlPolicy.from_pretrained(str(torl_policy_path))
+    from lerobot.configs import PreTrainedConfig
+
+    # Every part on the timed device: the reference, its token encoder, the estimator and the refiners.
+    torl_config = PreTrainedConfig.from_pretrained(str(torl_policy_path))
+    torl_config.device = device
+    deployed = TorlPolicy.from_pretrained(str(torl_policy_path), config=torl_config)
     if stage not in deployed.refiners:
         raise ValueError(f"{torl_policy_path} has no refiner for {stage!r} (refiners: {sorted(deployed.refiners)})")
     if deployed.estimator is None:

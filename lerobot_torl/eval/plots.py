@@ -98,17 +98,24 @@ def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out
     return paths
 
 
-def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, episode: int, out_dir: str | Path) -> Path:
+def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, episode: int, out_dir: str | Path,
+                       reference_path: str | Path | None = None, token_encoder_path: str | Path | None = None) -> Path:
+    """Fig. 9. An estimator with the z_vla stream needs the reference and its token encoder (z_vla per chunk)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from lerobot_torl.rl.estimator import _tensors, load_estimator, make_windows
-    from lerobot_torl.rl.stage_cli import samples_from_dataset
+    from lerobot_torl.rl.stage_cli import samples_from_dataset, samples_with_reference_tokens
 
     estimator = load_estimator(estimator_path)
-    samples, labels = samples_from_dataset(dataset_root, estimator.cfg.dims)
+    if estimator.cfg.use_vla_token:
+        if reference_path is None or token_encoder_path is None:
+            raise ValueError(f"the estimator at {estimator_path} reads z_vla: give the reference and its token encoder (--token-encoder)")
+        samples, labels = samples_with_reference_tokens(dataset_root, str(reference_path), str(token_encoder_path), episodes=[episode])
+    else:
+        samples, labels = samples_from_dataset(dataset_root, estimator.cfg.dims)
     samples = samples.select(samples.episode == episode)
     if len(samples.stage) == 0:
         raise ValueError(f"{dataset_root}: episode {episode} has no chunks")

@@ -21,6 +21,7 @@ class ChunkLabels:
     reward: np.ndarray  # (N,) float32: R = sum_{j<n} gamma^j r_j over the n executed steps
     discount: np.ndarray  # (N,) float32: gamma^n, the bootstrap factor onto the next context
     done: np.ndarray  # (N,) bool: a terminal step (stage success/failure) occurred inside the chunk
+    failure: np.ndarray  # (N,) bool: done, and the terminal step earned no reward (the stage failed)
 
 
 def label_chunks(
@@ -28,6 +29,7 @@ def label_chunks(
     step_reward: np.ndarray,
     step_terminated: np.ndarray,
     step_valid: np.ndarray | None = None,
+    segment_end: np.ndarray | None = None,
     *,
     gamma: float,
     rho_int: float,
@@ -36,7 +38,13 @@ def label_chunks(
 
     ``step_valid`` marks executed steps (a chunk cut short by the end of the stage window has fewer than
     K); invalid steps are ignored everywhere, so a short chunk bootstraps with gamma^n, n its length.
-    The last chunk of an episode is never a boundary: there is no next chunk to hand over to.
+    ``segment_end`` (N,) marks the last stored chunk before a window exit: the episode went on outside the
+    refiner's window, so the next stored chunk (after a re-entry, if any) is not its successor.
+    The last chunk of an episode or of a window segment is never a boundary: there is no next refiner
+    chunk to hand over to.
+
+    A failure is a terminal chunk whose terminal step has no reward: the reward is the sparse success
+    indicator (method §4, "Reward"), so success and failure are told apart without another record.
     """
     step_is_human = np.asarray(step_is_human, dtype=np.float32)
     if step_is_human.ndim != 2:
@@ -57,16 +65,21 @@ def label_chunks(
     human_steps = (step_is_human * step_valid).sum(axis=1)
     rho = (human_steps / np.maximum(num_steps, 1)).astype(np.float32)
     intervention_dominated = rho >= rho_int
+    segment_end = np.zeros(shape[0], dtype=bool) if segment_end is None else np.asarray(segment_end, dtype=bool).reshape(-1)
+    if segment_end.shape != (shape[0],):
+        raise ValueError(f"segment_end has shape {segment_end.shape}, expected ({shape[0]},)")
     boundary = np.zeros(shape[0], dtype=bool)
-    boundary[:-1] = ~intervention_dominated[:-1] & intervention_dominated[1:]
+    boundary[:-1] = ~intervention_dominated[:-1] & intervention_dominated[1:] & ~segment_end[:-1]
 
     # Discount by the position of each *executed* step, so a short chunk sums exactly its steps.
     step_index = np.cumsum(step_valid, axis=1) - 1
     weights = np.where(step_valid, float(gamma) ** step_index, 0.0)
     reward = (weights * step_reward).sum(axis=1).astype(np.float32)
     discount = (float(gamma) ** num_steps).astype(np.float32)
-    done = (step_terminated & step_valid).any(axis=1)
-    return ChunkLabels(rho, intervention_dominated, boundary, reward, discount, done)
+    terminal = step_terminated & step_valid
+    done = terminal.any(axis=1)
+    failure = done & ~(terminal & (step_reward > 0)).any(axis=1)
+    return ChunkLabels(rho, intervention_dominated, boundary, reward, discount, done, failure)
 
 
 def count_takeovers(step_is_human: np.ndarray) -> int:

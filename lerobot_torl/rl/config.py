@@ -12,6 +12,8 @@ from pathlib import Path
 
 import yaml
 
+from lerobot_torl.config_errors import ConfigError, check_choice, check_range
+
 VARIANTS = ("torl", "rlt", "no_wrench_context", "no_ic_critic")
 REFINED_STAGES = ("cup_insert", "latch_lock", "egg_grasp", "egg_place")
 
@@ -26,6 +28,10 @@ class ContextDims:
     action: int = 7
     wrench: int = 12  # [left 6D, right 6D]
     history: int = 10  # J wrench-history samples over 2.0 s
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            check_range(f"dims.{f.name}", getattr(self, f.name), low=1)
 
 
 @dataclass
@@ -47,13 +53,13 @@ class RefinerConfig:
     exploration_clip: float = 0.25
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"refiner.variant={self.variant!r} is not one of {list(VARIANTS)}")
-        if self.actor_output_bound <= 0:
-            raise ValueError(f"refiner.actor_output_bound must be > 0, got {self.actor_output_bound}")
+        check_choice("refiner.variant (--variant)", self.variant, VARIANTS)
+        check_range("refiner.actor_output_bound", self.actor_output_bound, low=0, low_open=True)
         for name in ("hidden_dim", "actor_layers", "critic_layers", "group_embed_dim"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"refiner.{name} must be >= 1, got {getattr(self, name)}")
+            check_range(f"refiner.{name}", getattr(self, name), low=1)
+        check_range("refiner.reference_dropout", self.reference_dropout, 0.0, 1.0)
+        check_range("refiner.exploration_sigma", self.exploration_sigma, low=0.0)
+        check_range("refiner.exploration_clip", self.exploration_clip, low=0.0)
 
     @property
     def use_wrench_context(self) -> bool:
@@ -94,14 +100,14 @@ class LearnerConfig:
     bf16_matmul: bool = False
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(f"learner.gamma must be in (0, 1], got {self.gamma}")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"learner.tau must be in (0, 1], got {self.tau}")
-        if not 0.0 < self.rho_int <= 1.0:
-            raise ValueError(f"learner.rho_int must be in (0, 1], got {self.rho_int}")
-        if self.utd_ratio < 1 or self.actor_update_every < 1:
-            raise ValueError("learner.utd_ratio and learner.actor_update_every must be >= 1")
+        for name in ("gamma", "tau", "rho_int"):
+            check_range(f"--learner.{name}", getattr(self, name), 0.0, 1.0, low_open=True)
+        for name in ("utd_ratio", "actor_update_every", "batch_size"):
+            check_range(f"--learner.{name}", getattr(self, name), low=1)
+        for name in ("c_int", "lambda_ic", "beta"):
+            check_range(f"--learner.{name}", getattr(self, name), low=0.0)
+        for name in ("actor_lr", "critic_lr", "grad_clip_norm"):
+            check_range(f"--learner.{name}", getattr(self, name), low=0.0, low_open=True)
 
 
 @dataclass
@@ -113,6 +119,14 @@ class ScheduleConfig:
     snapshot_every: int = 100  # learner steps between actor snapshots for the collector
     checkpoint_every: int = 1000  # learner steps between checkpoints
     total_chunks: int = 5000  # collection budget after warmup [decision]
+
+    def __post_init__(self) -> None:
+        # Checked here, before torl-online creates --output_dir: a negative budget used to run "successfully" and
+        # leave checkpoints and a summary that --resume=true would continue as a real run.
+        for name in ("warmup_chunks", "warmup_updates"):
+            check_range(f"--schedule.{name}", getattr(self, name), low=0)
+        for name in ("snapshot_every", "checkpoint_every", "total_chunks"):
+            check_range(f"--schedule.{name}", getattr(self, name), low=1)
 
 
 @dataclass
@@ -128,6 +142,13 @@ class EstimatorConfig:
     confidence_threshold: float = 0.9  # [paper]
     consecutive_chunks: int = 2  # [paper]
     dims: ContextDims = field(default_factory=ContextDims)
+
+    def __post_init__(self) -> None:
+        if not self.stage_labels or len(set(self.stage_labels)) != len(self.stage_labels):
+            raise ConfigError(f"estimator.stage_labels must be non-empty and unique, got {list(self.stage_labels)}")
+        for name in ("window", "d_model", "num_layers", "num_heads", "consecutive_chunks"):
+            check_range(f"estimator.{name}", getattr(self, name), low=1)
+        check_range("estimator.confidence_threshold", self.confidence_threshold, 0.0, 1.0)
 
 
 def _configs_dir() -> Path:

@@ -38,10 +38,11 @@ def auc(positive_scores: np.ndarray, negative_scores: np.ndarray) -> float:
 
 
 def chunk_groups(replay: ChunkReplay) -> tuple[np.ndarray, np.ndarray]:
-    """Row indices of (clean, boundary) chunks."""
+    """Row indices of (clean, boundary) chunks; clean = policy-dominated, not a boundary and not a failure
+    (a failure's Q_ic target is -c_int like a boundary's, so counting it clean would blur the separation)."""
     labels = replay.labels()
     policy = ~labels.intervention_dominated
-    return np.flatnonzero(policy & ~labels.boundary), np.flatnonzero(labels.boundary)
+    return np.flatnonzero(policy & ~labels.boundary & ~labels.failure), np.flatnonzero(labels.boundary)
 
 
 def boundary_distribution(replay: ChunkReplay) -> dict:

@@ -85,6 +85,9 @@ class StageEstimator(nn.Module):
     @torch.no_grad()
     def predict(self, proprio, wrench_ctx, z_vla, pad) -> tuple[np.ndarray, np.ndarray]:
         self.eval()
+        device = self.position.device  # callers build the window on the CPU; the model may sit elsewhere
+        proprio, wrench_ctx, pad = proprio.to(device), wrench_ctx.to(device), pad.to(device)
+        z_vla = None if z_vla is None else z_vla.to(device)
         probs = torch.softmax(self.forward(proprio, wrench_ctx, z_vla, pad), dim=-1)
         conf, label = probs.max(dim=-1)
         return label.cpu().numpy(), conf.cpu().numpy()
@@ -119,7 +122,7 @@ def train_estimator(model: StageEstimator, samples: StageSamples, *, epochs: int
     from tqdm import tqdm
 
     if model.vla_proj is not None and samples.z_vla is None:
-        raise ValueError("estimator.use_vla_token is on but the samples carry no z_vla; set --estimator.use_vla_token=false or provide z_vla")
+        raise ValueError("estimator.use_vla_token is on but the samples carry no z_vla: build them from the reference (torl-stage --reference_path/--token_encoder_path, or a --features file with z_vla) or train with --no_vla_token")
     model.fit_normalizer(samples)
     windows = make_windows(samples, model.cfg.window)
     labels = torch.as_tensor(windows["stage"], dtype=torch.long)

@@ -6,6 +6,9 @@ kept, which is the base route until something has been accepted. Labels outside 
 to the base route.
 [decision] "Predicted for two consecutive chunks" counts only predictions above the threshold, so one
 confident chunk next to an unconfident one never switches the route.
+[decision] "Or fall back to base": when the confidence stays at or below the threshold for ``consecutive``
+chunks in a row, the stable route becomes base (docs/online.md). One unsure chunk keeps the previous
+route; an estimator that stays unsure never leaves a refiner in control of a phase it cannot name.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ class RouteGate:
     stable_route: str = BASE_ROUTE
     _candidate: str | None = field(default=None, repr=False)
     _streak: int = field(default=0, repr=False)
+    _unsure: int = field(default=0, repr=False)  # chunks in a row at or below the threshold
 
     def __post_init__(self) -> None:
         if self.consecutive < 1:
@@ -35,7 +39,7 @@ class RouteGate:
 
     def reset(self) -> None:
         self.stable_route = BASE_ROUTE
-        self._candidate, self._streak = None, 0
+        self._candidate, self._streak, self._unsure = None, 0, 0
 
     def update(self, label: str, confidence: float) -> str:
         """Feed one chunk's prediction; returns the route to execute this chunk with."""
@@ -43,10 +47,14 @@ class RouteGate:
             raise KeyError(f"stage label {label!r} has no route; known labels: {sorted(self.route_map)}")
         route = self.route_map[label]
         if confidence > self.threshold:
+            self._unsure = 0
             self._streak = self._streak + 1 if route == self._candidate else 1
             self._candidate = route
             if self._streak >= self.consecutive:
                 self.stable_route = route
         else:
             self._candidate, self._streak = None, 0
+            self._unsure += 1
+            if self._unsure >= self.consecutive:
+                self.stable_route = BASE_ROUTE
         return self.stable_route

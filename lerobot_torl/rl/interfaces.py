@@ -21,7 +21,9 @@ from lerobot_torl.rl.context import ReferenceQuery
 class ChunkOutcome:
     executed: np.ndarray  # (n, 7) absolute commands actually sent (n <= K: the window may end early)
     is_human: np.ndarray  # (n,) 1.0 where the supervisor/teleoperator had control
-    rewards: np.ndarray  # (n,) sparse stage reward
+    # (n,) sparse stage reward: 1 on the success step, else 0. A terminal step without reward is read as a
+    # failure (chunks.label_chunks), whose Q_ic target is -c_int like a takeover's.
+    rewards: np.ndarray
     terminated: bool  # stage success or failure ended the window
     truncated: bool  # time limit ended the window
     success: bool

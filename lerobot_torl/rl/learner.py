@@ -60,6 +60,7 @@ class Learner:
             "discount": t["discount"].float(),
             "done": t["done"].bool(),
             "boundary": t["boundary"].bool(),
+            "failure": t["failure"].bool(),
             "intervention_dominated": t["intervention_dominated"].bool(),
         }
 
@@ -68,11 +69,11 @@ class Learner:
         cfg = self.cfg
         with self._autocast():
             with torch.no_grad():
-                next_a = self.actor(b["next_groups"])
+                next_a = self.target_action(b["next_groups"])
                 next_q = self.critics_target(b["next_groups"], next_a)
                 y_task = losses.td_target(b["reward"], b["discount"], b["done"], next_q["q_task"].min(dim=0).values)
                 if "q_ic" in next_q:
-                    y_ic = losses.q_ic_target(b["reward"], b["discount"], b["done"], next_q["q_ic"].min(dim=0).values, b["boundary"], cfg.c_int)
+                    y_ic = losses.q_ic_target(b["reward"], b["discount"], b["done"], next_q["q_ic"].min(dim=0).values, b["boundary"], b["failure"], cfg.c_int)
             q = self.critics(b["groups"], b["a_data"])
             q_task = losses.q_task_loss(q["q_task"], y_task)
             loss = q_task
@@ -88,6 +89,17 @@ class Learner:
         ema_update(self.critics_target, self.critics, cfg.tau)
         self.critic_updates += 1
         return stats
+
+    @torch.no_grad()
+    def target_action(self, groups: dict[str, torch.Tensor]) -> torch.Tensor:
+        """pi(c') for the critic targets, from the actor as it acts (eval mode): RLT's reference dropout is
+        an input augmentation of the actor's own update and must not make the targets random."""
+        was_training = self.actor.training
+        self.actor.eval()
+        try:
+            return self.actor(groups)
+        finally:
+            self.actor.train(was_training)
 
     def actor_update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
@@ -195,7 +207,10 @@ class Learner:
 
 @torch.no_grad()
 def policy_chunk(actor: Actor, normalizer: ContextNormalizer, ctx: dict[str, torch.Tensor], noise_sigma: float = 0.0, noise_clip: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Absolute (B, K, 7) chunk on the actor's device (queries are stacked on the CPU; the actor may not be)."""
     actor.eval()
+    device = next(actor.parameters()).device
+    ctx = {k: v.to(device) for k, v in ctx.items()}
     a_n = actor(normalizer.context_groups(ctx))
     if noise_sigma > 0.0:
         noise = torch.randn(a_n.shape, generator=generator, device=a_n.device) * noise_sigma

@@ -1,4 +1,4 @@
-"""Stage II losses, each in one place and named as in method.md §4: q_task, q_ic, ic_hinge, bc_term.
+"""Stage II losses, each in one place and named as in the TORL-VLA paper's Stage II (appendix A.3.3): q_task, q_ic, ic_hinge, bc_term.
 
 All chunks are in the normalised space of ``ContextNormalizer``. Shapes: B batch; critic outputs are
 (2, B) double-Q pairs, reduced with ``min`` wherever the method says min_i.
@@ -25,12 +25,20 @@ def q_ic_target(
     done: torch.Tensor,
     next_q_ic_min: torch.Tensor,
     boundary: torch.Tensor,
+    failure: torch.Tensor,
     c_int: float,
 ) -> torch.Tensor:
-    """Censored return: -c_int on policy-to-human boundary chunks (no bootstrap into the human segment),
-    the ordinary backup on the other policy-dominated chunks."""
+    """The intervention-censored return y_ic of a policy-dominated chunk:
+
+    * boundary (the human takes over next): y_ic = -c_int, no bootstrap into the human segment;
+    * failure (the episode ends in a stage failure the human did not prevent): y_ic = -c_int too
+      [decision, docs/online.md]: with y_ic = R = 0 there, Q_ic would rank a fast self-inflicted failure
+      above being corrected;
+    * otherwise the ordinary backup y_ic = R + gamma^n (1 - d) min_i Qbar_ic^i(c', pi(c')).
+    """
     backup = td_target(reward, discount, done, next_q_ic_min)
-    return torch.where(boundary, torch.full_like(backup, -c_int), backup)
+    censored = boundary | failure
+    return torch.where(censored, torch.full_like(backup, -c_int), backup)
 
 
 def q_ic_loss(q_ic: torch.Tensor, target: torch.Tensor, intervention_dominated: torch.Tensor) -> torch.Tensor:

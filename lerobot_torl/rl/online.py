@@ -180,6 +180,18 @@ class OnlineRunner:
         self.stats: list[EpisodeStats] = self._read_episode_log()
         if hasattr(self.env, "training_episodes"):  # sim envs: continue the sequence of training scenes
             self.env.training_episodes = sum(s.phase in TRAINING_PHASES for s in self.stats)
+        if resume:
+            # LeRobot's import sets logging to WARNING, so an INFO line never shows: a resuming user would see only a
+            # progress bar starting part-way. tqdm.write keeps the line above any bar.
+            tqdm.write(self.resume_summary(last))
+
+    def resume_summary(self, checkpoint: Path | None) -> str:
+        if checkpoint is None and not len(self.replay) and not self.stats:
+            return f"torl-online: --resume=true but {self.out} holds no run yet: starting a new one"
+        source = f"checkpoint {checkpoint}" if checkpoint is not None else "no checkpoint (learner starts fresh)"
+        return (f"torl-online: resumed {self.out} from {source}: learner step {self.learner.step_count}, "
+                f"{len(self.replay)} chunks in replay ({self.warmup_chunks()} warmup, {self.online_chunks()} online), "
+                f"{len(self.stats)} episodes logged")
 
     # -- bookkeeping ---------------------------------------------------------------------------------
     def last_checkpoint(self) -> Path | None:
@@ -249,30 +261,33 @@ class OnlineRunner:
         return chunk[0].numpy()
 
     def run_episode(self, phase: str, *, use_actor: bool, allow_intervention: bool = True, store: bool = True, seed: int | None = None) -> EpisodeStats:
-        """One episode. Chunks are stored from the first one routed to the refiner (the env's ``in_window``,
-        if it has one; else every chunk) to the end; outside the window the reference chunk is executed."""
+        """One episode. Only chunks routed to the refiner (the env's ``in_window``, if it has one; else every
+        chunk) are its transitions: outside the window the reference chunk is executed and nothing is stored.
+        The last chunk before a window exit is stored with ``segment_end``: it bootstraps onto the first
+        out-of-window context like a time-limit cut, and is never a boundary (docs/online.md)."""
         start = time.perf_counter()
         episode = self.replay.next_episode_index
         dims = self.learner.refiner_cfg.dims
         in_window = getattr(self.env, "in_window", None)
         stage_index = getattr(self.env, "stage_index", None)
+        routed = lambda o: in_window(o) if in_window is not None else True  # noqa: E731
         obs = self.env.reset(seed=seed)
         self.reference.reset()
-        query = self.reference.query(obs).validated(dims)
-        human_flags, chunks, success, storing = [], 0, False, False
+        query = self.reference.query(obs).validated(dims)  # an estimator-routed reference routes here
+        active = routed(obs)
+        human_flags, chunks, success, stored = [], 0, False, 0
         version = self.snapshot.refresh() if use_actor else -1
         while True:
-            active = in_window(obs) if in_window is not None else True
             stage = stage_index(obs) if stage_index is not None else 0
-            storing = storing or (store and active)
             if use_actor:
                 version = self.snapshot.refresh()
             proposal = self._act(query, use_actor and active, explore=phase == "online")
             obs, outcome = self.env.execute(proposal, allow_intervention=allow_intervention)
             end = outcome.terminated or outcome.truncated
             next_query = None if outcome.terminated else self.reference.query(obs).validated(dims)
+            next_active = not end and routed(obs)
             n = len(outcome.is_human)
-            if storing:
+            if store and active:
                 self.replay.add(
                     ChunkRecord(
                         context=query,
@@ -286,8 +301,10 @@ class OnlineRunner:
                         stage=stage,
                         actor_version=version if use_actor else -1,
                         episode_end=end,
+                        segment_end=not end and not next_active,
                     )
                 )
+                stored += 1
                 with self.data_ready:
                     self.data_ready.notify_all()
             human_flags.append(outcome.is_human)
@@ -295,7 +312,10 @@ class OnlineRunner:
             if end:
                 success = outcome.success
                 break
-            query = next_query
+            query, active = next_query, next_active
+        storing = stored > 0
+        if storing:
+            self.replay.end_episode(episode)  # it may have ended outside the window, after a segment_end
         flags = np.concatenate(human_flags) if human_flags else np.zeros(0)
         if storing:
             self.replay.flush()

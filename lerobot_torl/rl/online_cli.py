@@ -1,8 +1,9 @@
 """``torl-online``: Stage II online refinement of one stage's refiner.
 
     torl-online --env.type=toy_latch --output_dir=outputs/online_toy
-    torl-online --env.type=torl_latchbox --stage=latch_lock --variant=torl --output_dir=outputs/latch_torl
-    torl-online --env.type=torl_latchbox --output_dir=outputs/latch_torl --resume=true
+    torl-online --env.type=torl_latchbox --env.estimator_path=outputs/stage_estimator --stage=latch_lock --variant=torl --output_dir=outputs/latch_torl
+    torl-online <the first run's flags> --resume=true   # after a crash
+    torl-online --env.type=torl_latchbox --env.routing=ground_truth ...   # diagnosis: route by the twin's stage label
     torl-online --robot.type=piper_pika --robot.cameras='{...}' --teleop.type=piper_pika_teleop \
         --reference_path=<torl_reference checkpoint> --token_encoder_path=<dir> --task="lock the latch" \
         --stage=latch_lock --output_dir=outputs/latch_robot
@@ -34,8 +35,9 @@ import draccus  # noqa: E402
 from lerobot.robots import RobotConfig  # noqa: E402
 from lerobot.teleoperators import TeleoperatorConfig  # noqa: E402
 
+from lerobot_torl.config_errors import ConfigError, check_choice, check_dir, check_dir_or_repo, check_range, parse_or_exit  # noqa: E402
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS  # noqa: E402
-from lerobot_torl.rl.config import VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config  # noqa: E402
+from lerobot_torl.rl.config import REFINED_STAGES, VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config  # noqa: E402
 
 
 @dataclass
@@ -55,6 +57,9 @@ class ToyLatchEnvConfig(OnlineEnvConfig):
     """The built-in numpy press-the-latch task with a scripted supervisor (seconds per run)."""
 
     z_vla_dim: int = 16
+
+    def __post_init__(self) -> None:
+        check_range("--env.z_vla_dim", self.z_vla_dim, low=1)
 
     def build(self, stage: str):
         from lerobot_torl.rl.toy_env import ToyLatchEnv, ToyReference
@@ -80,6 +85,31 @@ class LatchboxEnvConfig(OnlineEnvConfig):
     # The supervisor's latch precursor alarms (envs/supervisor.py); false gives the supervisor of the runs
     # documented before they existed, which took over only on force, misalignment, stalls and action jumps.
     supervisor_latch_precursors: bool = True
+    # Which chunks are the refiner's, in collection and in the scored trials: estimator = the stage estimator
+    # at estimator_path + the route gate on every reference query, as the deployed torl policy routes;
+    # ground_truth = the twin's stage label (diagnosis: it sees the true phase boundary, no deployed policy
+    # does). None: estimator when estimator_path is given; with neither, build() names both flags.
+    routing: str | None = None
+    estimator_path: str | None = None  # a torl-stage output directory
+    device: str = "cpu"  # where the trained reference runs (with reference_path)
+
+    def __post_init__(self) -> None:
+        from lerobot_torl.envs.ids import TASK_IDS
+
+        check_dir_or_repo("--env.reference_path", self.reference_path)
+        check_dir("--env.token_encoder_path", self.token_encoder_path)
+        check_dir("--env.estimator_path", self.estimator_path)
+        if self.routing is not None:
+            from lerobot_torl.rl.routing import ROUTINGS
+
+            check_choice("--env.routing", self.routing, ROUTINGS)
+            if (self.routing == "estimator") != (self.estimator_path is not None):
+                raise ConfigError("--env.routing=estimator needs --env.estimator_path=<torl-stage output>, and "
+                                  "--env.routing=ground_truth takes no --env.estimator_path")
+        check_range("--env.z_vla_dim", self.z_vla_dim, low=1, allow_none=True)
+        check_choice("--env.task", self.task, TASK_IDS)
+        check_range("--env.image_height", self.image_height, low=16)
+        check_range("--env.image_width", self.image_width, low=16)
 
     def build(self, stage: str):
         from lerobot_torl.rl.sim_adapter import build_latchbox
@@ -133,24 +163,42 @@ class TorlOnlineConfig:
 
     def __post_init__(self) -> None:
         if self.mode not in ("single", "learner", "actor"):
-            raise ValueError(f"--mode={self.mode!r}; expected single, learner or actor")
+            raise ConfigError(f"--mode={self.mode!r}; expected single, learner or actor")
         if self.variant not in VARIANTS:
-            raise ValueError(f"--variant={self.variant!r} is not one of {list(VARIANTS)}")
+            raise ConfigError(f"--variant={self.variant!r} is not one of {list(VARIANTS)}")
         on_robot = self.robot is not None or self.teleop is not None
         if self.env is not None and on_robot:
-            raise ValueError("give either --env.type=... (sim) or --robot.type=... with --teleop.type=... (real robot), not both")
+            raise ConfigError("give either --env.type=... (sim) or --robot.type=... with --teleop.type=... (real robot), not both")
         if self.env is None and not on_robot:
-            raise ValueError("nothing to run on: give --env.type=toy_latch|torl_latchbox, or --robot.type=piper_pika "
+            raise ConfigError("nothing to run on: give --env.type=toy_latch|torl_latchbox, or --robot.type=piper_pika "
                              "with --teleop.type=piper_pika_teleop")
         if on_robot and (self.robot is None or self.teleop is None):
-            raise ValueError("on a real robot torl-online needs both --robot.type=... and --teleop.type=... (the teleoperator is the human)")
+            raise ConfigError("on a real robot torl-online needs both --robot.type=... and --teleop.type=... (the teleoperator is the human)")
         if on_robot and self.wait_for_learner:
-            raise ValueError("--wait_for_learner=true is for the sim only: on a robot the collector must never stall the control loop")
+            raise ConfigError("--wait_for_learner=true is for the sim only: on a robot the collector must never stall the control loop")
         if self.env is not None and any(v is not None for v in (self.reference_path, self.token_encoder_path, self.estimator_path, self.stage_window)):
-            raise ValueError("--reference_path/--token_encoder_path/--estimator_path/--stage_window are robot flags; with --env "
+            raise ConfigError("--reference_path/--token_encoder_path/--estimator_path/--stage_window are robot flags; with --env "
                              "use --env.reference_path/--env.token_encoder_path")
+        if isinstance(self.env, LatchboxEnvConfig) and self.env.routing is None and self.env.estimator_path is None:
+            # Checked here, not in LatchboxEnvConfig, so the config stays constructible in code; build() checks again.
+            raise ConfigError("--env.type=torl_latchbox routes the refiner by the stage estimator + route gate, as the deployed "
+                              "torl policy does: give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth "
+                              "to route by the twin's stage label (diagnosis only)")
         if self.stage_window not in (None, "episode", "keys", "estimator"):
-            raise ValueError(f"--stage_window={self.stage_window!r}; expected episode, keys or estimator")
+            raise ConfigError(f"--stage_window={self.stage_window!r}; expected episode, keys or estimator")
+        check_choice("--stage", self.stage, REFINED_STAGES)
+        check_dir_or_repo("--reference_path", self.reference_path)
+        check_dir("--token_encoder_path", self.token_encoder_path)
+        check_dir("--estimator_path", self.estimator_path)
+        if self.refiner_config is not None and not Path(self.refiner_config).expanduser().is_file():
+            raise ConfigError(f"--refiner_config={self.refiner_config!r}: no such file")
+        check_range("--fps", self.fps, low=1)
+        check_range("--episode_time_s", self.episode_time_s, low=0.0, low_open=True)
+        check_range("--tare_s", self.tare_s, low=0.0)
+        check_range("--seed", self.seed, low=0)
+        check_range("--eval_episodes", self.eval_episodes, low=0, allow_none=True)
+        check_range("--torch_threads", self.torch_threads, low=0)
+        check_range("--learner_port", self.learner_port, 1, 65535)
         if self.eval_episodes is None:
             self.eval_episodes = 0 if on_robot else 30
 
@@ -210,7 +258,8 @@ def main(argv: list[str] | None = None) -> dict:
     from lerobot_torl.registry import register_all
 
     register_all()  # --robot.type=piper_pika, --teleop.type=piper_pika_teleop
-    cfg = draccus.parse(config_class=TorlOnlineConfig, args=argv)
+    # A bad flag is one "error:" line and exit 2, before anything is written (config_errors.ConfigError).
+    cfg = parse_or_exit(TorlOnlineConfig, args=argv, prog="torl-online")
     return run(cfg)
 
 

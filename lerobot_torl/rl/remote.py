@@ -67,7 +67,8 @@ def decode_episode(blob: bytes, episode: int) -> list[ChunkRecord]:
                 episode=episode,
                 stage=int(data["stage"][i]),
                 actor_version=int(data["actor_version"][i]),
-                episode_end=i == n_rows - 1,
+                episode_end=i == n_rows - 1 and not bool(data["segment_end"][i]),
+                segment_end=bool(data["segment_end"][i]),
             )
         )
     return records
@@ -108,8 +109,10 @@ def serve_learner(runner: OnlineRunner, port: int, *, actor_timeout_s: float = 3
         def SendTransitions(self, request_iterator, context):  # noqa: N802
             blob = receive(request_iterator, None, shutdown, "[learner] transitions")
             if blob:
-                for record in decode_episode(blob, runner.replay.next_episode_index):
+                episode = runner.replay.next_episode_index
+                for record in decode_episode(blob, episode):
                     runner.replay.add(record)
+                runner.replay.end_episode(episode)  # a whole episode arrives: one that ended outside the window too
                 runner.replay.flush()
                 with runner.data_ready:
                     runner.data_ready.notify_all()

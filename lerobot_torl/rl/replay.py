@@ -28,7 +28,7 @@ from lerobot_torl.rl.context import CONTEXT_FIELDS, ReferenceQuery, context_shap
 
 MANIFEST = "manifest.json"
 REPLAY_FORMAT = 1
-LABEL_FIELDS = ("rho", "intervention_dominated", "boundary", "reward", "discount", "done")
+LABEL_FIELDS = ("rho", "intervention_dominated", "boundary", "reward", "discount", "done", "failure")
 
 
 def field_specs(dims: ContextDims) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -48,8 +48,14 @@ def field_specs(dims: ContextDims) -> dict[str, tuple[tuple[int, ...], type]]:
         episode=((), np.int64),
         stage=((), np.int64),
         actor_version=((), np.int64),  # learner step of the actor snapshot that proposed the chunk; -1 = reference
+        segment_end=((), np.uint8),  # 1: the last chunk before a window exit (ChunkRecord.segment_end)
     )
     return specs
+
+
+# Columns added after replays were first written: a shard without one reads as all zeros (what such a replay
+# meant: segment_end = 0, storing never stopped before the episode's end).
+OPTIONAL_COLUMNS = ("segment_end",)
 
 
 @dataclass
@@ -67,6 +73,9 @@ class ChunkRecord:
     stage: int = 0
     actor_version: int = -1
     episode_end: bool = False  # terminated or truncated: the episode's last chunk
+    # The episode goes on but the next chunk is outside the refiner's window: this chunk ends a window
+    # segment. It bootstraps onto next_context like a time-limit cut and is never a boundary (docs/online.md).
+    segment_end: bool = False
 
 
 class ChunkReplay:
@@ -123,6 +132,9 @@ class ChunkReplay:
                 raise ValueError(f"ChunkRecord.{name} has {len(getattr(record, name))} steps, step_is_human has {n}")
         if record.next_context is None and not record.episode_end:
             raise ValueError("ChunkRecord.next_context may be None only on the episode's last chunk (episode_end=True)")
+        if record.segment_end and (record.episode_end or record.next_context is None):
+            raise ValueError("ChunkRecord.segment_end marks a window exit inside a running episode: it needs the "
+                             "next context and cannot be the episode's last chunk")
         context = record.context.validated(self.dims)
         next_context = (record.next_context or record.context).validated(self.dims)
         with self._lock:
@@ -147,6 +159,7 @@ class ChunkReplay:
             d["episode"][row] = record.episode
             d["stage"][row] = record.stage
             d["actor_version"][row] = record.actor_version
+            d["segment_end"][row] = record.segment_end
             self._size += 1
             self._actor_rows += int(record.actor_version >= 0)
             self._episode_rows.setdefault(record.episode, []).append(row)
@@ -164,15 +177,23 @@ class ChunkReplay:
             self._data["step_reward"][rows],
             self._data["step_terminated"][rows].astype(bool),
             self._data["step_valid"][rows].astype(bool),
+            self._data["segment_end"][rows].astype(bool),
             gamma=self.gamma,
             rho_int=self.rho_int,
         )
         for name in LABEL_FIELDS:
             self._labels[name][rows] = getattr(labels, name)
         self._sampleable[rows] = True
-        if episode in self._open_episodes:
+        if episode in self._open_episodes and not self._data["segment_end"][rows[-1]]:
             # Its boundary label depends on the chunk that has not been executed yet.
             self._sampleable[rows[-1]] = False
+
+    def end_episode(self, episode: int) -> None:
+        """Close an episode whose last stored chunk was a window exit (the episode ended outside the window)."""
+        with self._lock:
+            if episode in self._open_episodes:
+                self._open_episodes.discard(episode)
+                self._relabel(episode)
 
     # -- reading -----------------------------------------------------------------------------------
     @property
@@ -266,11 +287,13 @@ class ChunkReplay:
             if shard["start"] != expected_start:
                 raise ValueError(f"{manifest_path}: shard {shard['file']} starts at {shard['start']}, expected {expected_start}")
             tensors = load_file(str(directory / shard["file"]))
-            missing = sorted(set(replay.specs) - set(tensors))
+            missing = sorted(set(replay.specs) - set(tensors) - set(OPTIONAL_COLUMNS))
             if missing:
                 raise ValueError(f"{directory / shard['file']}: missing columns {missing}")
             rows = slice(shard["start"], shard["end"])
             for name in replay.specs:
+                if name not in tensors:  # an optional column the shard predates: the zeros already there
+                    continue
                 if tensors[name].shape[0] != shard["end"] - shard["start"]:
                     raise ValueError(f"{directory / shard['file']}: column {name} has {tensors[name].shape[0]} rows, expected {shard['end'] - shard['start']}")
                 replay._data[name][rows] = tensors[name]

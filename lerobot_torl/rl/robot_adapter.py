@@ -13,34 +13,11 @@
 from __future__ import annotations
 
 import logging
-from typing import Any
 
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.context import ReferenceQuery
+from lerobot_torl.rl.routing import EstimatorRoutedReference, make_stage_router
 
 logger = logging.getLogger(__name__)
-
-
-class EstimatorRoutedReference:
-    """A ``ReferenceSide`` that also routes: the estimator sees each query's features (no extra reference
-    call) and the gate's route decides whether the env's next chunk is in ``stage``'s window."""
-
-    def __init__(self, reference, router, stage: str):
-        self.reference, self.router, self.stage = reference, router, stage
-        self.labels = router.model.cfg.stage_labels
-        self.use_vla_token = router.model.cfg.use_vla_token
-
-    def reset(self) -> None:
-        self.reference.reset()
-        self.router.reset()
-
-    def query(self, obs: dict[str, Any]) -> ReferenceQuery:
-        query = self.reference.query(obs)
-        route, label, confidence = self.router.route(query.proprio, query.wrench, query.wrench_history, query.z_vla if self.use_vla_token else None)
-        obs["in_window"] = route == self.stage
-        obs["stage_index"] = self.labels.index(label)
-        obs["route_confidence"] = confidence
-        return query
 
 
 class _HardwareFree:
@@ -88,17 +65,8 @@ def build_robot(cfg, stage: str, *, connect: bool = True):
     if window == "estimator":
         if not cfg.estimator_path:
             raise ValueError("--stage_window=estimator needs --estimator_path=<torl-stage output>")
-        from lerobot_torl.rl.estimator import OnlineStageRouter, load_estimator
-        from lerobot_torl.rl.gate import RouteGate, default_route_map
-
-        estimator = load_estimator(cfg.estimator_path)
-        est = estimator.cfg
-        if stage not in est.stage_labels:
-            raise ValueError(f"--stage={stage} is not one of the estimator's labels {list(est.stage_labels)}")
-        if est.use_vla_token and est.dims.z_vla != dims.z_vla:
-            raise ValueError(f"the estimator at {cfg.estimator_path} reads z_vla of width {est.dims.z_vla}, the token encoder gives {dims.z_vla}")
-        router = OnlineStageRouter(estimator, RouteGate(default_route_map(est.stage_labels, (stage,)), est.confidence_threshold, est.consecutive_chunks))
-        labels = est.stage_labels
+        router = make_stage_router(cfg.estimator_path, stage, dims.z_vla)
+        labels = router.model.cfg.stage_labels
     reference = TorlReferenceSide(cfg.reference_path, dims, cfg.task, cfg.token_encoder_path, device=cfg.device)
     shapes = reference_image_shapes(reference.policy)
     robot = make_robot_from_config(cfg.robot)

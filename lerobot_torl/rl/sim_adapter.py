@@ -2,8 +2,10 @@
 
 * ``LatchboxChunkEnv`` runs one K-step chunk on ``LatchBoxEnv`` step by step; the twin's
   ``ScriptedSupervisor`` is the human: it may replace any step's action (control source = human).
-  ``in_window(obs)`` uses the twin's ground-truth stage label to decide whether the refiner's route is active
-  for the next chunk ([decision] training in the sim routes by ground truth; deployment uses the estimator).
+  ``in_window(obs)`` says whether the refiner's route is active for the next chunk: with
+  ``routing="estimator"`` (what ``torl-online`` uses unless told otherwise) the stage estimator + route gate
+  decided it on the query (``lerobot_torl.rl.routing``), as in the deployed ``torl`` policy; with
+  ``"ground_truth"`` the twin's stage label decides (a diagnosis option: no deployed policy has it).
 * ``ScriptedChunkReference`` is a stand-in reference for when no trained ``torl_reference`` checkpoint is
   given: an imperfect scripted expert queried K times per chunk on the query-time observation (open loop
   within the chunk, like a chunked VLA), with W_ref = w_t (no wrench forecast) and z_vla a fixed random
@@ -53,12 +55,17 @@ class WrenchHistory:
 
 
 class LatchboxChunkEnv:
-    def __init__(self, task: str = "latch", stage: str = "latch_lock", dims: ContextDims = ContextDims(), seed: int = 0, obs_type: str = "agent_pos", supervisor_config=None, image_size: tuple[int, int] = (96, 128)):
+    def __init__(self, task: str = "latch", stage: str = "latch_lock", dims: ContextDims = ContextDims(), seed: int = 0, obs_type: str = "agent_pos", supervisor_config=None, image_size: tuple[int, int] = (96, 128), routing: str = "ground_truth"):
         from lerobot_torl.envs.latchbox_env import EPISODE_STEPS, LatchBoxEnv
         from lerobot_torl.envs.supervisor import ScriptedSupervisor, SupervisorConfig
 
+        from lerobot_torl.rl.routing import ROUTINGS
+
+        if routing not in ROUTINGS:
+            raise ValueError(f"routing={routing!r}; expected one of {list(ROUTINGS)}")
         self.stage = stage
         self.dims = dims
+        self.routing = routing
         self.env = LatchBoxEnv(task=task, obs_type=obs_type, include_environment_state=True, image_size=image_size)
         self.supervisor = ScriptedSupervisor(task, supervisor_config or SupervisorConfig(), seed=seed)
         self.max_steps = EPISODE_STEPS[task]
@@ -83,7 +90,13 @@ class LatchboxChunkEnv:
         return self._pack(obs, info)
 
     def in_window(self, packed_obs: dict) -> bool:
-        return packed_obs["info"]["stage_name"] == self.stage
+        if self.routing == "ground_truth":
+            return packed_obs["info"]["stage_name"] == self.stage
+        routed = packed_obs.get("in_window")
+        if routed is None:
+            raise RuntimeError("routing=estimator but no stage estimator routed this observation "
+                               "(wrap the reference side in lerobot_torl.rl.routing.EstimatorRoutedReference)")
+        return bool(routed)
 
     def stage_index(self, packed_obs: dict) -> int:
         """Ground-truth stage label at query time (stored with the chunk; the estimator's training target)."""
@@ -159,7 +172,9 @@ class TorlReferenceSide:
 
         self.torch = torch
         self.policy = TorlReferencePolicy.from_pretrained(policy_path).to(device).eval()
-        self.preprocessor, _ = make_pre_post_processors(self.policy.config, pretrained_path=policy_path)
+        # The checkpoint's own device step says where it was trained; the query runs where it is asked to.
+        self.preprocessor, _ = make_pre_post_processors(self.policy.config, pretrained_path=policy_path,
+                                                        preprocessor_overrides={"device_processor": {"device": str(device)}})
         self.token_encoder = None
         if token_encoder_path is not None:
             from lerobot_torl.policies.torl_reference.token_encoder import VLATokenEncoder
@@ -174,6 +189,14 @@ class TorlReferenceSide:
 
     def reset(self) -> None:
         self.policy.reset()
+
+    def modules(self) -> list:
+        """The torch modules of the reference side (for a caller that moves them, e.g. ``TorlPolicy.to``)."""
+        return [m for m in (self.policy, self.token_encoder) if m is not None]
+
+    def set_device(self, device) -> None:
+        """Where queries run from now on (after the modules were moved there)."""
+        self.device = str(device)
 
     def query(self, obs: dict) -> ReferenceQuery:
         """Sim-style observation (agent_pos, wrench, pixels HWC uint8, wrench_history) -> ReferenceQuery."""
@@ -194,6 +217,8 @@ class TorlReferenceSide:
 
         raw = {**raw, "task": raw.get("task") or [self.task]}
         batch = self.preprocessor(raw)
+        # set_device may have moved the reference after the preprocessor's device step was built
+        batch = {k: v.to(self.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
         # The same centred history the reference was trained on, in its normalised units (the offset cancels).
         w = raw[schema.WRENCH].reshape(-1).detach().cpu().numpy().astype(np.float32)
         scale = self.policy.wrench_scale.detach().cpu().numpy().reshape(-1)
@@ -241,13 +266,27 @@ def build_latchbox(cfg, stage: str):
         from lerobot_torl.envs.supervisor import SupervisorConfig
     except ImportError as exc:
         raise ImportError(f"--env.type=torl_latchbox needs the sim twin (lerobot_torl.envs with its supervisor): {exc}") from exc
+    from lerobot_torl.rl.routing import ROUTINGS, EstimatorRoutedReference, make_stage_router
+
+    routing = cfg.routing or ("estimator" if cfg.estimator_path else None)
+    if routing is None:
+        raise ValueError("--env.type=torl_latchbox routes the refiner by the stage estimator + route gate, as the deployed torl "
+                         "policy does: give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth to route "
+                         "by the twin's stage label (diagnosis only)")
+    if routing not in ROUTINGS:
+        raise ValueError(f"--env.routing={routing!r}; expected one of {list(ROUTINGS)}")
+    if (routing == "estimator") != bool(cfg.estimator_path):
+        raise ValueError("--env.routing=estimator needs --env.estimator_path, and --env.routing=ground_truth takes none")
     supervisor = SupervisorConfig(latch_precursors=cfg.supervisor_latch_precursors)
     if cfg.reference_path is None:
         dims = ContextDims(z_vla=cfg.z_vla_dim or 64)
-        env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, supervisor_config=supervisor)
-        return env, ScriptedChunkReference(cfg.task, dims, seed=cfg.seed), dims
-    dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path, cfg.z_vla_dim, flag_prefix="--env."))
-    env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, obs_type="pixels_agent_pos", image_size=(cfg.image_height, cfg.image_width),
-                           supervisor_config=supervisor)
-    reference = TorlReferenceSide(cfg.reference_path, dims, env.env.task_description, cfg.token_encoder_path)
+        env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, supervisor_config=supervisor, routing=routing)
+        reference = ScriptedChunkReference(cfg.task, dims, seed=cfg.seed)
+    else:
+        dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path, cfg.z_vla_dim, flag_prefix="--env."))
+        env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, obs_type="pixels_agent_pos", image_size=(cfg.image_height, cfg.image_width),
+                               supervisor_config=supervisor, routing=routing)
+        reference = TorlReferenceSide(cfg.reference_path, dims, env.env.task_description, cfg.token_encoder_path, device=cfg.device)
+    if routing == "estimator":
+        reference = EstimatorRoutedReference(reference, make_stage_router(cfg.estimator_path, stage, dims.z_vla, "--env.estimator_path"), stage)
     return env, reference, dims

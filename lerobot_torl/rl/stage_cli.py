@@ -1,14 +1,21 @@
 """``torl-stage``: train and evaluate the stage estimator on per-chunk stage annotations.
 
-    torl-stage train --dataset_root data/latchbox_demos --output outputs/stage_estimator --no_vla_token
+    torl-stage features --dataset_root data/latchbox_demos --reference_path <torl_reference> \
+        --token_encoder_path <dir> --output chunk_features.safetensors
     torl-stage train --features chunk_features.safetensors --output outputs/stage_estimator
-    torl-stage eval  --estimator outputs/stage_estimator --dataset_root data/held_out --no_vla_token
+    torl-stage train --dataset_root data/latchbox_demos --reference_path <torl_reference> --token_encoder_path <dir> \
+        --output outputs/stage_estimator                                  # the same, without the file
+    torl-stage eval  --estimator outputs/stage_estimator --features held_out_features.safetensors
+    torl-stage train --dataset_root data/latchbox_demos --output outputs/stage_estimator --no_vla_token
 
-``--dataset_root`` reads a LeRobot dataset in the project schema (state, wrench, stage columns; no video
-decode) and forms one sample per K-frame chunk with its J-sample wrench history (0.2 s spacing).
-The z_vla stream needs the reference policy's tokens: pass ``--features``, a safetensors file with
-proprio (N,7), wrench (N,12), wrench_history (N,J,12), z_vla (N,D), stage (N,), episode (N,) rows,
-one per chunk in execution order, or turn the stream off with ``--no_vla_token``.
+``--dataset_root`` reads a LeRobot dataset in the project schema (state, wrench, stage columns) and forms
+one sample per K-frame chunk with its J-sample wrench history (0.2 s spacing). The z_vla stream comes from
+the frozen reference the estimator will be deployed with: with ``--reference_path`` and
+``--token_encoder_path`` every chunk's first frame (its camera images, state, wrench and task) goes through
+one ``reference_query``, the same call Stage II and the deployed ``torl`` policy make, and its z_vla is the
+sample's. ``features`` writes those samples as a safetensors file with proprio (N,7), wrench (N,12),
+wrench_history (N,J,12), z_vla (N,D), stage (N,), episode (N,) rows, one per chunk in execution order,
+which ``--features`` reads back. ``--no_vla_token`` trains without the stream.
 """
 
 from __future__ import annotations
@@ -25,6 +32,12 @@ from lerobot_torl.rl.config import ContextDims, EstimatorConfig, load_stage2_con
 
 
 def samples_from_dataset(root: str | Path, dims: ContextDims):
+    samples, labels, _ = _dataset_chunks(root, dims)
+    return samples, labels
+
+
+def _dataset_chunks(root: str | Path, dims: ContextDims):
+    """(StageSamples without z_vla, stage labels, global frame index of each chunk's first frame)."""
     from lerobot_torl.data import io, schema
     from lerobot_torl.rl.estimator import StageSamples
 
@@ -45,7 +58,52 @@ def samples_from_dataset(root: str | Path, dims: ContextDims):
     table = WrenchWindowTable({"index": cols["index"], "episode_index": episode, schema.WRENCH: wrench},
                               fps=float(info["fps"]), history_len=dims.history, history_window_s=0.2 * dims.history)
     hist = table.windows(cols["index"][t]).history
-    return StageSamples(state[t], wrench[t], hist, None, stage[t], episode[t]), labels
+    return StageSamples(state[t], wrench[t], hist, None, stage[t], episode[t]), labels, cols["index"][t]
+
+
+def samples_with_reference_tokens(root: str | Path, reference_path: str, token_encoder_path: str, *, device: str = "cpu",
+                                  progress: bool = False, episodes=None):
+    """The dataset's chunk samples with z_vla from the frozen reference: one ``reference_query`` per chunk on
+    its first frame (images, state, wrench, task) and the same wrench history the sample carries.
+    ``episodes`` (episode indices) keeps only those episodes' chunks (fewer queries)."""
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from tqdm import tqdm
+
+    from lerobot_torl.rl.sim_adapter import TorlReferenceSide, token_encoder_width
+
+    dims = ContextDims(z_vla=token_encoder_width(token_encoder_path))
+    samples, labels, index = _dataset_chunks(root, dims)
+    if episodes is not None:
+        keep = np.isin(samples.episode, list(episodes))
+        samples, index = samples.select(keep), index[keep]
+    reference = TorlReferenceSide(str(reference_path), dims, "", token_encoder_path, device=device)
+    dataset = LeRobotDataset("local/stage_features", root=root)
+    z_vla = np.zeros((len(index), dims.z_vla), np.float32)
+    with torch.no_grad():
+        for row, frame in enumerate(tqdm(index, desc="reference queries", disable=not progress)):
+            item = dataset[int(frame)]
+            raw = {k: v[None] for k, v in item.items() if k.startswith("observation.") and isinstance(v, torch.Tensor)}
+            raw["task"] = [item["task"]]
+            z_vla[row] = reference.query_lerobot(raw, samples.wrench_history[row]).z_vla
+    samples.z_vla = z_vla
+    return samples, labels
+
+
+def save_features(samples, path: str | Path) -> Path:
+    """The ``--features`` file: one row per chunk (written to a temporary name, then renamed)."""
+    from safetensors.numpy import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {"proprio": samples.proprio, "wrench": samples.wrench, "wrench_history": samples.wrench_history,
+               "stage": samples.stage.astype(np.int64), "episode": samples.episode.astype(np.int64)}
+    if samples.z_vla is not None:
+        tensors["z_vla"] = samples.z_vla
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp))
+    tmp.replace(path)
+    return path
 
 
 def samples_from_features(path: str | Path):
@@ -64,6 +122,12 @@ def samples_from_features(path: str | Path):
 def _load(args, dims: ContextDims):
     if bool(args.dataset_root) == bool(args.features):
         raise SystemExit("torl-stage: give exactly one of --dataset_root or --features")
+    if bool(args.reference_path) != bool(args.token_encoder_path):
+        raise SystemExit("torl-stage: --reference_path and --token_encoder_path go together (z_vla comes from both)")
+    if args.reference_path and not args.dataset_root:
+        raise SystemExit("torl-stage: --reference_path builds z_vla from --dataset_root's frames; a --features file has its own")
+    if args.dataset_root and args.reference_path:
+        return samples_with_reference_tokens(args.dataset_root, args.reference_path, args.token_encoder_path, device=args.device, progress=True)
     if args.dataset_root:
         return samples_from_dataset(args.dataset_root, dims)
     return samples_from_features(args.features), None
@@ -87,9 +151,15 @@ def main(argv: list[str] | None = None) -> dict:
 
     parser = argparse.ArgumentParser(prog="torl-stage", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in ("train", "eval"):
-        p = sub.add_parser(name, help=f"{name} the stage estimator")
-        p.add_argument("--dataset_root", help="LeRobot dataset in the project schema")
+    for name in ("train", "eval", "features"):
+        p = sub.add_parser(name, help="write per-chunk features with z_vla from the reference" if name == "features" else f"{name} the stage estimator")
+        p.add_argument("--dataset_root", required=name == "features", help="LeRobot dataset in the project schema")
+        p.add_argument("--reference_path", required=name == "features", help="torl_reference checkpoint: z_vla from its queries")
+        p.add_argument("--token_encoder_path", required=name == "features", help="the reference's frozen token encoder")
+        p.add_argument("--device", default="cpu", help="where the reference runs")
+        if name == "features":
+            p.add_argument("--output", required=True, help="safetensors file to write")
+            continue
         p.add_argument("--features", help="safetensors file of per-chunk features (with z_vla)")
         p.add_argument("--no_vla_token", action="store_true", help="train without the z_vla stream")
         if name == "train":
@@ -101,6 +171,12 @@ def main(argv: list[str] | None = None) -> dict:
         else:
             p.add_argument("--estimator", required=True, help="directory written by torl-stage train")
     args = parser.parse_args(argv)
+    if args.command == "features":
+        samples, _ = samples_with_reference_tokens(args.dataset_root, args.reference_path, args.token_encoder_path, device=args.device, progress=True)
+        save_features(samples, args.output)
+        print(json.dumps({"chunks": int(len(samples.stage)), "episodes": int(len(np.unique(samples.episode))), "z_vla": int(samples.z_vla.shape[1]),
+                          "output": str(args.output)}))
+        return {"chunks": int(len(samples.stage))}
     if args.command == "train":
         torch.manual_seed(args.seed)
         _, _, est_cfg = load_stage2_config()

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_torl.data import schema
+from lerobot_torl.config_errors import ConfigError, check_range
 
 logger = logging.getLogger("torl-record")
 
@@ -57,13 +58,24 @@ def _record_config_class():
 
         def __post_init__(self) -> None:
             if self.teleop is None:
-                raise ValueError("torl-record needs a teleoperator: --teleop.type=piper_pika_teleop (see docs/hardware.md)")
+                raise ConfigError("torl-record needs a teleoperator: --teleop.type=piper_pika_teleop (see docs/hardware.md)")
             if self.resume:
-                raise ValueError("torl-record writes each session atomically and cannot --resume; record a new dataset and merge")
+                raise ConfigError("torl-record writes each session atomically and cannot --resume; record a new dataset and merge")
             if not self.dataset.repo_id:
-                raise ValueError("--dataset.repo_id is required (e.g. local/latch_demos)")
+                raise ConfigError("--dataset.repo_id is required (e.g. local/latch_demos)")
             if not self.dataset.single_task:
-                raise ValueError('--dataset.single_task is required (the language instruction, e.g. "lock the latch")')
+                raise ConfigError('--dataset.single_task is required (the language instruction, e.g. "lock the latch")')
+            check_range("--image_height", self.image_height, low=16, allow_none=True)
+            check_range("--image_width", self.image_width, low=16, allow_none=True)
+            if (self.image_height is None) != (self.image_width is None):
+                raise ConfigError("--image_height and --image_width go together (give both or neither)")
+            check_range("--tare_s", self.tare_s, low=0.0)
+            check_range("--dataset.num_episodes", self.dataset.num_episodes, low=1)
+            check_range("--dataset.fps", self.dataset.fps, low=1)
+            check_range("--dataset.episode_time_s", self.dataset.episode_time_s, low=0, low_open=True)
+            check_range("--dataset.reset_time_s", self.dataset.reset_time_s, low=0)
+            if not self.stage_labels or len(set(self.stage_labels)) != len(self.stage_labels):
+                raise ConfigError(f"--stage_labels must be a non-empty list of unique names, got {self.stage_labels}")
 
     return TorlRecordConfig
 
@@ -73,6 +85,12 @@ def _schema_options(cfg, robot) -> schema.SchemaOptions:
     unknown = [c for c in cams if c not in schema.CAMERAS]
     if unknown:
         raise ValueError(f"--robot.cameras: names {unknown} are not schema cameras {list(schema.CAMERAS)}")
+    if cfg.taxels:
+        # A pad configured 6 x 8 would deliver grids the (8, 6, 3) column cannot hold without scrambling them.
+        for pad, pad_cfg in (getattr(robot.config, "tactile", None) or {}).items():
+            if (pad_cfg.rows, pad_cfg.cols) != schema.TAXEL_SHAPE[:2]:
+                raise ValueError(f"--taxels: --robot.tactile.{pad} is {pad_cfg.rows} x {pad_cfg.cols} taxels, the schema's "
+                                 f"observation.tactile.{pad} column is {schema.TAXEL_SHAPE} (rows, cols, axis)")
     if cfg.image_height and cfg.image_width:
         shape = (cfg.image_height, cfg.image_width, 3)
     else:

@@ -71,11 +71,16 @@ def test_metadata_carries_names_units_stage_labels_and_control_sources(synthetic
     np.testing.assert_allclose(stats[schema.WRENCH]["mean"], wrench.mean(0), rtol=1e-5)
 
 
-def test_taxels_and_video_cameras_round_trip(tmp_path):
+def test_taxels_and_video_cameras_round_trip(tmp_path, capfd, monkeypatch):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    monkeypatch.delenv("SVT_LOG", raising=False)
     root = write_synthetic_dataset(tmp_path / "video", episodes=1, length=12, cameras=("wrist",),
                                    image_shape=(32, 32, 3), use_videos=True, include_taxels=True)
+    written = capfd.readouterr()
+    # SVT-AV1 prints ~70 lines per video and libav its muxer passes unless the writer quiets them (errors stay).
+    chatter = [line for line in (written.out + written.err).splitlines() if line.startswith(("Svt[", "[mp4 @"))]
+    assert chatter == [] and "Traceback" not in written.err
     info = json.loads((root / "meta" / "info.json").read_text())
     assert info["features"]["observation.images.wrist"]["dtype"] == "video"
     assert list((root / "videos").rglob("*.mp4")), "camera frames must be encoded as video"
@@ -120,3 +125,42 @@ def test_schema_options_reject_unknown_cameras_and_bad_labels():
         schema.SchemaOptions(cameras=("front",))
     with pytest.raises(ValueError, match="stage_labels"):
         schema.SchemaOptions(stage_labels=("base", "base"))
+
+
+def test_a_killed_writer_leaves_staging_that_the_next_write_removes_and_reports(tmp_path, caplog):
+    import logging
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from torl_testing import write_synthetic_dataset
+
+    from lerobot_torl.data.io import _lock
+
+    out = tmp_path / "ds"
+    code = ("import sys, time\nfrom lerobot_torl.data.io import staged_output\n"
+            f"with staged_output({str(out)!r}) as stage:\n"
+            "    stage.mkdir(); (stage / 'frames.bin').write_bytes(b'x' * 100000); print('ready', flush=True); time.sleep(60)\n")
+    writer = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert writer.stdout.readline().strip() == "ready"
+    os.kill(writer.pid, signal.SIGKILL)  # no cleanup runs, as when a recording is killed
+    writer.wait()
+    killed = list(tmp_path.glob(".ds.tmp-*"))
+    assert len(killed) == 1 and (killed[0] / "dataset" / "frames.bin").is_file()
+    live = tmp_path / ".ds.tmp-live"  # another writer of the same output, still running: must survive
+    live.mkdir()
+    held = _lock(live)
+    unlocked_old = tmp_path / ".ds.old-legacy"  # from a version without lock files, minutes old
+    unlocked_old.mkdir()
+    os.utime(unlocked_old, (time.time() - 600, time.time() - 600))
+    try:
+        with caplog.at_level(logging.WARNING, logger="lerobot_torl.data.io"):
+            write_synthetic_dataset(out, episodes=1, length=3, cameras=())
+    finally:
+        held.close()
+    assert not killed[0].exists() and not unlocked_old.exists() and live.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".ds.tmp-live", "ds"]
+    said = " ".join(r.getMessage() for r in caplog.records)
+    assert str(killed[0]) in said and "interrupted earlier write" in said and "0.1 MB" in said

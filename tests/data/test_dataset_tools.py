@@ -133,6 +133,17 @@ def test_info_reports_counts_ratio_and_stage_histogram(synthetic_dataset, capsys
     assert summary["stage_histogram"] == {"base": 30, "latch_lock": 30}
     assert summary["wrench_range"]["left.fx"] == pytest.approx([0.0, float(expected_wrench(1, 29)[0])], abs=1e-5)
     assert set(summary["cameras"]) == set(schema.CAMERAS)
+    assert main(["info", str(synthetic_dataset)]) == 0
+    assert "robot piper_pika (real rig:" in capsys.readouterr().out
+
+
+def test_info_tells_a_sim_recording_from_the_real_rig():
+    from dataset_tools.info import robot_description
+    from lerobot_torl.envs.ids import SIM_ROBOT_TYPE
+
+    assert robot_description(SIM_ROBOT_TYPE) == "piper_pika_sim (MuJoCo sim twin of the rig, torl-sim record)"
+    assert "real rig" not in robot_description(SIM_ROBOT_TYPE)
+    assert robot_description("so100") == "so100" and robot_description(None) == "not recorded"
 
 
 def test_plot_writes_a_png_figure(synthetic_dataset, tmp_path):
@@ -147,9 +158,89 @@ def test_plot_writes_a_png_figure(synthetic_dataset, tmp_path):
     assert main(["plot", str(synthetic_dataset), "--episode", "9", "--out", str(tmp_path / "x.png")]) == 1
 
 
+def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, monkeypatch):
+    import dataset_tools.plot as plot
+    from torl_testing import expected_action, expected_human, write_synthetic_dataset
+
+    root = write_synthetic_dataset(tmp_path / "taxels", episodes=1, length=30, cameras=("global",), include_taxels=True)
+    figures = []
+    monkeypatch.setattr(plot, "save_figure", lambda fig, out, dpi: figures.append(fig) or out)
+
+    def axis(fig, ylabel):
+        return next(ax for ax in fig.axes if ax.get_ylabel() == ylabel)
+
+    assert main(["plot", str(root), "--episode", "0", "--out", str(tmp_path / "p.png")]) == 0
+    fig = figures[-1]
+    fig.canvas.draw()
+    human = np.array([expected_human(f, 30) for f in range(30)])
+    assert not any(patch.get_hatch() for ax in fig.axes for patch in ax.patches), "no hatch over the traces"
+    band = axis(fig, "control")
+    assert len(band.patches) == 3  # policy, human, policy: one thin band, not a span on every panel
+    switch_lines = [l for l in axis(fig, "left force [N]").lines if l.get_linestyle() == "--"]
+    assert len(switch_lines) == int(np.abs(np.diff(human.astype(int))).sum()) == 2
+    gripper, joints = axis(fig, "gripper [mm]"), axis(fig, "joint targets [rad]")
+    np.testing.assert_allclose(gripper.lines[0].get_ydata(), [1000 * expected_action(0, f)[6] for f in range(30)], rtol=1e-5)
+    assert len(joints.get_legend().get_texts()) == 6 and "gripper.pos" not in [t.get_text() for t in joints.get_legend().get_texts()]
+    for ax in fig.axes:  # every legend of a trace sits right of its axes, not over the traces
+        if ax.get_legend() is not None:
+            assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1
+    # Taxel heat-maps at the peak-force frame (the synthetic wrench grows every frame: the last one).
+    images = [ax.images[0].get_array() for ax in fig.axes if ax.images]
+    assert len(images) == 2 and images[0].shape == schema.TAXEL_SHAPE[:2]
+    np.testing.assert_allclose([images[0][0, 0], images[1][0, 0]], [0.29, 1.29], rtol=1e-5)
+    assert main(["plot", str(root), "--episode", "0", "--frame", "3", "--out", str(tmp_path / "p.png")]) == 0
+    np.testing.assert_allclose([ax.images[0].get_array()[0, 0] for ax in figures[-1].axes if ax.images], [0.03, 1.03], rtol=1e-5)
+    assert main(["plot", str(root), "--episode", "0", "--frame", "30", "--out", str(tmp_path / "p.png")]) == 1
+
+
+def test_viz_logs_wrench_taxels_stage_and_control_source_beside_lerobots_entities(tmp_path):
+    import warnings
+
+    from torl_testing import write_synthetic_dataset
+    from rerun.recording import load_recording
+
+    root = write_synthetic_dataset(tmp_path / "taxels", episodes=2, length=30, cameras=("global",), include_taxels=True)
+    out = tmp_path / "viz" / "ep1.rrd"
+    assert main(["viz", str(root), "--episode", "1", "--save", str(out)]) == 0
+    assert out.is_file() and not list(out.parent.glob(".*.tmp"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        recording = load_recording(str(out))
+    chunks = list(recording.chunks())
+    paths = {c.entity_path for c in chunks}
+    lerobots = {"/observation.images.global", "/action", "/state", "/next.done", "/next.reward"}
+    ours = {f"/wrench/{p}/{part}" for p in schema.PADS for part in ("force", "torque")}
+    ours |= {f"/tactile/{p}" for p in schema.PADS} | {f"/tactile/{p}/normal" for p in schema.PADS}
+    ours |= {"/stage/index", "/control_source/human", "/events"}
+    assert lerobots | ours <= paths, sorted(lerobots | ours - paths)
+    events = [t for c in chunks if c.entity_path == "/events" for t in c.to_record_batch().column("TextLog:text").to_pylist()]
+    # synthetic episode: base then latch_lock; policy, 5 human steps, policy
+    assert [e[0] for e in events] == ["stage -> base", "control -> policy", "stage -> latch_lock", "control -> human", "control -> policy"]
+    assert main(["viz", str(root), "--episode", "5", "--save", str(out)]) == 1
+
+
+def test_viz_without_rerun_says_which_extra_to_install(synthetic_dataset, monkeypatch, capsys):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_rerun(name, *args, **kwargs):
+        if name == "rerun" or name.startswith("rerun."):
+            raise ImportError("No module named 'rerun'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_rerun)
+    assert main(["viz", str(synthetic_dataset), "--save", "x.rrd"]) == 1
+    assert "pip install 'lerobot_policy_torl[viz]'" in capsys.readouterr().err
+
+
 def test_push_dry_run_lists_files_and_prints_the_tactile_card(synthetic_dataset, capsys):
     assert main(["push", str(synthetic_dataset), "--repo-id", "someone/latchbox", "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "meta/info.json" in out and "data/chunk-000/file-000.parquet" in out
     assert "observation.wrench" in out and "left.fx" in out and "force applied by the object on the pad" in out
     assert "- tactile" in out
+    paper = next(line for line in out.splitlines() if line.startswith("- **Paper:**"))
+    assert "https://arxiv.org/abs/2606.09337" in paper and "TORL-VLA" in paper
+    assert "arXiv:2606.09337" in out.split("## Citation", 1)[1]
+    assert "[More Information Needed]" not in paper

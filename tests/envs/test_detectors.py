@@ -132,6 +132,28 @@ def test_egg_held_gently_is_intact(make_env, put_tool_at):
     assert info["stage_name"] == "egg_grasp" and info["contact_window"]
 
 
+def test_egg_set_down_beside_its_holder_stops_and_is_a_drop(make_env):
+    # Released 2 cm beside the seat, the egg knocks the holder ring, tips over and rolls. Without rolling
+    # resistance it rolled off the table and the episode ran out with no failure named.
+    import mujoco
+
+    env = make_env("egg", randomize=False, sensor_realism=False)
+    env.reset(seed=0)
+    physics = env.physics
+    seat = physics.site_pos("egg_holder_seat")
+    adr = physics.egg_qpos
+    physics.data.qpos[adr:adr + 3] = [seat[0] + 0.02, seat[1], seat[2] + 0.01]
+    physics.data.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
+    physics.data.qvel[:] = 0
+    mujoco.mj_forward(physics.model, physics.data)
+    start = physics.body_pos("egg").copy()
+    env.task_logic.subtasks[0].was_lifted = True  # as if the robot had carried it there and opened the gripper
+    info = _hold(env, 100)
+    assert info["failure"] == "drop" and info["failure"] in EGG_FAILURES
+    assert np.linalg.norm(physics.body_pos("egg")[:2] - start[:2]) < 0.06  # stopped within a few cm
+    assert physics.body_at_rest("egg")
+
+
 @pytest.mark.parametrize("distance, stage", [(0.05, "latch_lock"), (0.09, "base")])
 def test_latch_stage_begins_with_the_final_approach(make_env, put_tool_at, distance, stage):
     env = make_env("latch", randomize=False)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data import schema
 
 BIN = Path(sys.executable).parent
@@ -32,7 +33,7 @@ def test_env_config_features_follow_the_schema():
 
     privileged = env_to_policy_features(TorlLatchBoxEnv(task="egg", include_environment_state=True))
     assert privileged["observation.environment_state"].shape == (len(ENV_STATE_NAMES),)
-    with pytest.raises(ValueError, match="--env.task"):
+    with pytest.raises(ConfigError, match="--env.task"):
         TorlLatchBoxEnv(task="LatchBoxCup-v0")
 
 
@@ -79,6 +80,32 @@ def test_lerobot_eval_runs_the_scripted_policy(tmp_path, episodes, batch, use_as
     assert overall["pc_success"] == 100.0
 
 
+def test_scripted_policy_refuses_another_tasks_env():
+    import torch
+
+    from lerobot_torl.envs.tasks import TASK_DESCRIPTIONS
+    from lerobot_torl.policies.scripted.configuration_scripted import TorlScriptedConfig
+    from lerobot_torl.policies.scripted.modeling_scripted import TorlScriptedPolicy
+
+    policy = TorlScriptedPolicy(TorlScriptedConfig(task="egg"))
+    batch = {"observation.state": torch.zeros(1, 7), schema.WRENCH: torch.zeros(1, 12),
+             "observation.environment_state": torch.zeros(1, 31), "task": [TASK_DESCRIPTIONS["latch"]]}
+    with pytest.raises(ValueError, match=r"--policy.task=egg but the env runs the 'latch' task \(--env.task=latch\)"):
+        policy.select_action(batch)
+
+
+@pytest.mark.slow
+def test_lerobot_eval_of_a_scripted_policy_on_another_task_names_both(tmp_path):
+    # The check must see what lerobot-eval really passes (the env's task description through the processors).
+    cmd = [str(BIN / "lerobot-eval"), "--policy.type=torl_scripted", "--policy.task=egg", "--env.type=torl_latchbox",
+           "--env.task=latch", "--env.include_environment_state=true", "--env.observation_height=48",
+           "--env.observation_width=64", "--eval.n_episodes=1", "--eval.batch_size=1", "--eval.use_async_envs=false",
+           f"--output_dir={tmp_path / 'eval'}"]
+    result = subprocess.run(cmd, env=_hermetic_env(tmp_path), capture_output=True, text=True, timeout=600)
+    assert result.returncode != 0
+    assert "--policy.task=egg but the env runs the 'latch' task" in result.stderr, result.stderr[-3000:]
+
+
 @pytest.mark.slow
 def test_torl_sim_record_writes_a_valid_dataset(tmp_path):
     out = tmp_path / "demos"
@@ -89,6 +116,8 @@ def test_torl_sim_record_writes_a_valid_dataset(tmp_path):
     validate = subprocess.run([str(BIN / "torl-dataset"), "validate", str(out)], env=_hermetic_env(tmp_path),
                               capture_output=True, text=True, timeout=300)
     assert validate.returncode == 0, validate.stdout[-3000:] + validate.stderr[-2000:]
+    info = subprocess.run([str(BIN / "torl-dataset"), "info", str(out)], env=_hermetic_env(tmp_path), capture_output=True, text=True, timeout=300)
+    assert "robot piper_pika_sim (MuJoCo sim twin" in info.stdout, info.stdout + info.stderr[-2000:]
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

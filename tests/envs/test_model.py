@@ -1,7 +1,7 @@
 """The MjSpec rig carries the Piper numbers and is named like the robot."""
 
+import hashlib
 import json
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -10,7 +10,9 @@ import pytest
 from lerobot_torl.envs.model import (ARM_JOINTS, CAMERAS, GRIPPER_MAX_OPENING, PAD_LENGTH, PAD_WIDTH, TAXEL_COLS,
                                      TAXEL_ROWS, build_model, load_piper_kinematics)
 
-SHARED_ASSET = Path("/work/shared/assets/piper_kinematics.json")
+# sha256 of the published AgileX Piper numbers (MIT-licensed source) as canonical JSON (sorted keys): the packaged
+# copy must stay those numbers, and the package and its tests read nothing outside the repository.
+PUBLISHED_KINEMATICS_SHA256 = "b1769a0e3f09fb50a770af704fb16a98817e0d814bbd1f5b697e66b1dc50431e"
 
 
 @pytest.fixture(scope="module")
@@ -20,8 +22,7 @@ def model():
 
 def test_packaged_kinematics_match_the_published_numbers():
     packaged = load_piper_kinematics()
-    if SHARED_ASSET.exists():  # the package must not read /work/shared at run time, but may be checked against it
-        assert packaged == json.loads(SHARED_ASSET.read_text())
+    assert hashlib.sha256(json.dumps(packaged, sort_keys=True).encode()).hexdigest() == PUBLISHED_KINEMATICS_SHA256
     assert packaged["home_qpos"] == [0, 1.57, -1.3485, 0, 0, 0]
 
 

@@ -9,6 +9,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -113,7 +115,7 @@ def test_doctor_reports_a_broken_registration_with_its_error():
         import lerobot_torl.registry as registry
         registry.REGISTRATION_MODULES = registry.REGISTRATION_MODULES + (("lerobot_torl.does_not_exist", "a missing module"),)
         from lerobot_torl.doctor import main
-        raise SystemExit(main([]))
+        raise SystemExit(main(["--no-video"]))
         """
     )
     assert result.returncode == 1
@@ -148,3 +150,44 @@ def test_bootstrap_fails_clearly_without_a_suitable_python(tmp_path):
     assert result.returncode == 1
     assert "no Python >= 3.12 found" in result.stderr and "lerobot 0.6.1 needs Python >= 3.12" in result.stderr
     assert not (tmp_path / "venv").exists()
+
+
+def _fake_venv(tmp_path: Path, torchcodec_loads: bool) -> Path:
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    python = venv / "bin" / "python"
+    python.write_text(f"#!/bin/sh\nexit {0 if torchcodec_loads else 1}\n")
+    python.chmod(0o755)
+    return venv
+
+
+@pytest.mark.parametrize("torchcodec_loads", [False, True])
+def test_bootstrap_says_in_one_line_what_to_install_when_it_cannot_install_ffmpeg(tmp_path, torchcodec_loads):
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    fake_id = bin_dir / "id"  # not root: bootstrap must not try apt-get
+    fake_id.write_text("#!/bin/sh\necho 1000\n")
+    fake_id.chmod(0o755)
+    env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "HOME": str(tmp_path), "TORL_VENV": str(_fake_venv(tmp_path, torchcodec_loads))}
+    result = subprocess.run(["/bin/bash", ROOT / "scripts" / "bootstrap.sh", "--check-ffmpeg"], capture_output=True, text=True, env=env)
+    assert result.returncode == 0 and result.stdout == ""
+    if torchcodec_loads:
+        assert result.stderr == ""
+        return
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "torchcodec cannot load FFmpeg" in lines[0] and "sudo apt-get install ffmpeg" in lines[0]
+
+
+def test_doctor_checks_that_dataset_videos_decode(capsys):
+    from lerobot_torl import doctor
+
+    rows = doctor.check_video_decoding()
+    by_what = {what.split(":")[0]: status for status, what, _ in rows}
+    assert by_what.get("video decoding with pyav") == "ok", rows
+    torchcodec = [r for r in rows if r[1].startswith("torchcodec")]
+    assert len(torchcodec) == 1
+    if torchcodec[0][0] == "ok":  # FFmpeg's libraries are installed (scripts/bootstrap.sh): torchcodec must decode too
+        assert by_what.get("video decoding with torchcodec") == "ok", rows
+    else:
+        assert "apt-get install" in torchcodec[0][2] and "scripts/bootstrap.sh" in torchcodec[0][2]

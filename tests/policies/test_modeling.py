@@ -8,6 +8,7 @@ import torch
 from policy_helpers import build_small, training_batch
 from torl_testing import expected_action, expected_state, expected_wrench
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data import schema
 
 LENGTH = 30  # frames per episode of the shared synthetic dataset
@@ -261,13 +262,13 @@ def test_predict_future_wrench_absolute_is_current_plus_residual(small_policy_bu
 def test_bad_config_names_the_flag():
     from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
 
-    with pytest.raises(ValueError, match="--policy.fusion='late'"):
+    with pytest.raises(ConfigError, match="--policy.fusion='late'"):
         TorlReferenceConfig(fusion="late")
-    with pytest.raises(ValueError, match="--policy.backbone"):
+    with pytest.raises(ConfigError, match="--policy.backbone"):
         TorlReferenceConfig(backbone="tiny")
-    with pytest.raises(ValueError, match="--policy.use_relative_actions"):
+    with pytest.raises(ConfigError, match="--policy.use_relative_actions"):
         TorlReferenceConfig(use_relative_actions=True)
-    with pytest.raises(ValueError, match="--policy.tokenizer"):
+    with pytest.raises(ConfigError, match="--policy.tokenizer"):
         TorlReferenceConfig(tokenizer="gpt2")
 
 
@@ -380,3 +381,71 @@ def test_prompt_longer_than_tokenizer_max_length_is_an_error_naming_the_flag():
     tokens = _prompt_step(32)
     with pytest.raises(ValueError, match=r"--policy.tokenizer_max_length=32.*>=62"):
         tokens(TASK_DESCRIPTIONS["latch"], torch.zeros(1, 7))
+
+
+def _query_frames(policy, pre, dataset, frames, contact_from=None, contact_force=3.0):
+    """Frames of episode 1 at which select_action queried the model; from ``contact_from`` on, both pads read
+    ``contact_force`` N of normal force (a grip)."""
+    policy.reset()
+    captured = _capture_windows(policy)
+    queried = []
+    for frame in range(frames):
+        item = dict(dataset[LENGTH + frame])
+        for key in ("index", "action", "next.reward", "next.done"):
+            item.pop(key, None)
+        wrench = torch.zeros(schema.WRENCH_DIM)
+        if contact_from is not None and frame >= contact_from:
+            wrench[list(schema.PAD_NORMAL_INDICES)] = contact_force
+        item[schema.WRENCH] = wrench
+        before = len(captured)
+        policy.select_action(pre(item))
+        if len(captured) > before:
+            queried.append(frame)
+    del policy.wrench_window
+    return queried
+
+
+def test_contact_replanning_cuts_the_chunk_only_while_a_pad_is_in_contact(small_policy_bundle, synthetic_dataset):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    policy, pre, _, _ = small_policy_bundle
+    dataset = LeRobotDataset("local/synthetic", root=synthetic_dataset)
+    assert policy.config.n_action_steps == 5
+    try:
+        policy.config.contact_n_action_steps = 2
+        assert _query_frames(policy, pre, dataset, 13) == [0, 5, 10]  # free space: whole chunks
+        assert _query_frames(policy, pre, dataset, 13, contact_from=7) == [0, 5, 7, 9, 11]
+        below = policy.config.contact_force_threshold * 0.5
+        assert _query_frames(policy, pre, dataset, 13, contact_from=7, contact_force=below) == [0, 5, 10]
+        policy.config.contact_n_action_steps = None
+        assert _query_frames(policy, pre, dataset, 13, contact_from=7) == [0, 5, 10]
+    finally:
+        policy.config.contact_n_action_steps = None
+
+
+def test_contact_replanning_flags_are_checked():
+    from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
+
+    with pytest.raises(ConfigError, match="--policy.contact_n_action_steps"):
+        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", n_action_steps=5, contact_n_action_steps=6)
+    with pytest.raises(ConfigError, match="touch-blind"):
+        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", fusion="none", contact_n_action_steps=5)
+    with pytest.raises(ConfigError, match="--policy.contact_force_threshold"):
+        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", contact_force_threshold=0.0)
+
+
+def test_inference_noise_scale_zero_samples_the_central_chunk(small_policy_bundle, synthetic_dataset):
+    policy, pre, _, _ = small_policy_bundle
+    raw = training_batch(synthetic_dataset, policy, (6, 36))
+    raw.pop("index")
+    batch = pre(raw)
+    try:
+        policy.config.inference_noise_scale = 0.0
+        zero = torch.zeros(2, policy.config.chunk_size, policy.config.max_action_dim)
+        central = policy.predict_action_chunk(batch, noise=zero)
+        assert torch.equal(policy.predict_action_chunk(batch), central)
+        assert torch.equal(policy.predict_action_chunk(batch), central)
+        policy.config.inference_noise_scale = 1.0
+        assert not torch.equal(policy.predict_action_chunk(batch), central)
+    finally:
+        policy.config.inference_noise_scale = 1.0

@@ -4,8 +4,6 @@
 import csv
 import json
 
-import draccus
-
 import numpy as np
 import pytest
 from safetensors.numpy import save_file
@@ -107,8 +105,25 @@ def test_torl_online_toy_then_diagnose(tmp_path):
     assert (out / "eval.json").is_file()
 
 
-def test_torl_online_rejects_bad_variant(tmp_path):
-    with pytest.raises(draccus.utils.ParsingError) as excinfo:
-        online_cli.main(["--variant=sac", f"--output_dir={tmp_path}"])
-    cause = excinfo.value.__cause__ or excinfo.value.__context__
-    assert "variant" in str(cause) and "no_ic_critic" in str(cause)
+def test_torl_online_rejects_bad_variant(tmp_path, capsys):
+    with pytest.raises(SystemExit) as excinfo:
+        online_cli.main(["--env.type=toy_latch", "--variant=sac", f"--output_dir={tmp_path / 'run'}"])
+    assert excinfo.value.code == 2
+    err = capsys.readouterr().err
+    assert "--variant='sac' is not one of" in err and "no_ic_critic" in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("flags, message", [
+    ([], "give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth"),
+    (["--env.routing=estimator"], "--env.routing=estimator needs --env.estimator_path"),
+    (["--env.routing=oracle"], "--env.routing='oracle' is not one of ['estimator', 'ground_truth']"),
+])
+def test_torl_online_on_the_twin_asks_how_to_route_before_writing(tmp_path, capsys, flags, message):
+    # No silent ground-truth routing: the deployed policy routes by the estimator, so the twin must be told which.
+    with pytest.raises(SystemExit) as excinfo:
+        online_cli.main(["--env.type=torl_latchbox", *flags, f"--output_dir={tmp_path / 'run'}"])
+    assert excinfo.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert not (tmp_path / "run").exists()

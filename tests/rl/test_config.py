@@ -1,5 +1,6 @@
 import pytest
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.rl.config import LearnerConfig, RefinerConfig, ScheduleConfig, load_refiner_config, load_stage2_config
 
 
@@ -24,5 +25,5 @@ def test_bad_config_names_file_and_key(tmp_path):
         load_refiner_config("latch_lock", bad)
     with pytest.raises(FileNotFoundError, match="nonexistent"):
         load_refiner_config("nonexistent")
-    with pytest.raises(ValueError, match="variant"):
+    with pytest.raises(ConfigError, match="variant"):
         RefinerConfig(variant="sac")

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
 from lerobot_torl.rl.learner import Learner
 
@@ -63,7 +64,7 @@ def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_r
 def test_fixed_route_must_have_a_refiner():
     from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
 
-    with pytest.raises(ValueError, match="fixed_route"):
+    with pytest.raises(ConfigError, match="fixed_route"):
         TorlConfig(reference_path="x", fixed_route="latch_lock")
 
 
@@ -90,10 +91,11 @@ def test_latchbox_env_config_with_a_torl_reference(small_reference):
 
     policy_dir, tok_dir, width = small_reference
     with pytest.raises(ValueError, match="z_vla_dim=7"):
-        LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), z_vla_dim=7).build("latch_lock")
+        LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), z_vla_dim=7, routing="ground_truth").build("latch_lock")
     with pytest.raises(ValueError, match="token_encoder_path"):
-        LatchboxEnvConfig(reference_path=str(policy_dir)).build("latch_lock")
-    env, reference, dims = LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), image_height=16, image_width=20).build("latch_lock")
+        LatchboxEnvConfig(reference_path=str(policy_dir), routing="ground_truth").build("latch_lock")
+    env, reference, dims = LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), image_height=16, image_width=20,
+                                             routing="ground_truth").build("latch_lock")
     assert dims.z_vla == width
     obs = env.reset(seed=0)
     reference.reset()
@@ -102,3 +104,43 @@ def test_latchbox_env_config_with_a_torl_reference(small_reference):
     _, outcome = env.execute(query.a_ref)
     assert outcome.executed.shape[1] == 7
     env.close()
+
+
+def deployed_policy(small_reference, tmp_path, device="cpu"):
+    """A ``torl`` policy with every part: reference + token encoder, estimator (z_vla stream on), one refiner."""
+    from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
+    from lerobot_torl.rl.config import EstimatorConfig
+    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
+    from lerobot_torl.rl.deploy.modeling_torl import TorlPolicy, save_torl_policy
+    from lerobot_torl.rl.estimator import StageEstimator, save_estimator
+
+    policy_dir, tok_dir, width = small_reference
+    estimator = save_estimator(StageEstimator(EstimatorConfig(stage_labels=tuple(DEFAULT_STAGE_LABELS), d_model=16, num_layers=1, num_heads=2,
+                                                              dims=ContextDims(z_vla=width))), tmp_path / "estimator")
+    cfg = TorlConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), estimator_path=str(estimator),
+                     refiners={"latch_lock": str(refiner_checkpoint(tmp_path / "refiner", width))}, device=device)
+    return TorlPolicy.from_pretrained(save_torl_policy(tmp_path / "torl", cfg))
+
+
+def test_every_part_of_the_policy_follows_its_to(small_reference, tmp_path):
+    """The parts live outside the policy's module tree (referenced by path); lerobot-eval moves the policy with
+    .to(device), so .to must reach each of them. A dtype change shows it on a CPU-only machine."""
+    policy = deployed_policy(small_reference, tmp_path)
+    parts = policy.parts()
+    assert len(parts) == 5  # reference policy, token encoder, estimator, refiner actor, refiner normaliser
+    policy.to(torch.float64)
+    for module in parts:
+        tensors = [t for t in (*module.parameters(), *module.buffers()) if t.is_floating_point()]
+        assert tensors and all(t.dtype == torch.float64 for t in tensors), type(module).__name__
+    assert policy.reference.device == str(policy.queries.device)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_the_policy_runs_every_part_on_the_requested_cuda_device(small_reference, tmp_path):
+    policy = deployed_policy(small_reference, tmp_path, device="cuda")
+    assert all(t.device.type == "cuda" for m in policy.parts() for t in m.parameters())
+    policy.reset()
+    rng = np.random.default_rng(0)
+    batch = {k: v.cuda() if isinstance(v, torch.Tensor) else v for k, v in lerobot_batch(sim_like_observation(rng)).items()}
+    action = policy.select_action(batch)
+    assert action.shape == (1, 7) and action.device.type == "cuda" and int(policy.queries) == 1

@@ -68,3 +68,34 @@ def test_online_router_gates_predictions(rng):
     assert routes[:6] == ["base"] * 6  # cup_insert is not refined here -> base
     assert routes[-1] == "latch_lock"
     assert routes[10] == "base"  # first latch chunk cannot be accepted yet (needs two)
+
+
+def test_torl_stage_builds_the_z_vla_stream_from_the_reference(small_reference, synthetic_dataset, tmp_path):
+    """torl-stage features: one reference query per chunk on the dataset frame that starts it. Row 5 (episode 1,
+    frame 20) is recomputed from the frame's known content through the sim-side query, which shares no
+    dataset decoding with the tool, so a wrong frame, camera or task would show."""
+    import json
+
+    from safetensors.numpy import load_file
+    from torl_testing import expected_image, expected_state, expected_wrench
+
+    from lerobot_torl.data import schema
+    from lerobot_torl.rl import stage_cli
+    from lerobot_torl.rl.sim_adapter import TorlReferenceSide
+
+    policy_dir, tok_dir, width = small_reference
+    out = tmp_path / "features.safetensors"
+    stage_cli.main(["features", "--dataset_root", str(synthetic_dataset), "--reference_path", str(policy_dir),
+                    "--token_encoder_path", str(tok_dir), "--output", str(out)])
+    data = load_file(str(out))
+    assert data["z_vla"].shape == (6, width)  # 2 episodes x 30 frames, a chunk every K = 10
+    assert data["episode"].tolist() == [0, 0, 0, 1, 1, 1] and data["stage"].tolist() == [0, 0, 2] * 2
+    side = TorlReferenceSide(str(policy_dir), ContextDims(z_vla=width), "flip the latch and press it locked", str(tok_dir))
+    obs = {"agent_pos": expected_state(1, 20), "wrench": expected_wrench(1, 20), "wrench_history": data["wrench_history"][5],
+           "pixels": {cam: expected_image(i, 1, 20, (16, 20, 3)) for i, cam in enumerate(schema.CAMERAS)}}
+    np.testing.assert_allclose(data["z_vla"][5], side.query(obs).z_vla, rtol=1e-4, atol=1e-5)
+    assert not np.allclose(data["z_vla"][5], data["z_vla"][4])  # the token follows the frame
+    # the estimator trains with the stream on, at the width the deployed policy checks against its refiners
+    stage_cli.main(["train", "--features", str(out), "--output", str(tmp_path / "est"), "--epochs", "1", "--held_out", "0.5"])
+    cfg = json.loads((tmp_path / "est" / "config.json").read_text())
+    assert cfg["use_vla_token"] and cfg["dims"]["z_vla"] == width

@@ -48,3 +48,13 @@ def test_reset_and_unknown_label():
     assert g.update("egg_place", 0.99) == "base"
     with pytest.raises(KeyError, match="no route"):
         g.update("nonsense", 0.99)
+
+
+def test_confidence_that_stays_low_falls_back_to_base():
+    g = gate()
+    seq = [("latch_lock", 0.95), ("latch_lock", 0.95),  # accepted
+           ("latch_lock", 0.5),  # one unsure chunk: the refiner keeps the route
+           ("latch_lock", 0.95),  # a confident one resets the count of unsure chunks
+           ("latch_lock", 0.9), ("egg_grasp", 0.3),  # two unsure in a row (0.9 is not above it): base
+           ("latch_lock", 0.2), ("latch_lock", 0.95), ("latch_lock", 0.96)]  # re-acceptance needs two confident again
+    assert run(g, seq) == ["base", "latch_lock", "latch_lock", "latch_lock", "latch_lock", "base", "base", "base", "latch_lock"]

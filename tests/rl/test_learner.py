@@ -201,3 +201,29 @@ def test_actor_chunk_is_softly_bounded():
     small = {name: torch.zeros(1, width) for name, width in context_group_dims(cfg).items()}
     raw = actor.head(actor.encoder(small)).view(1, 10, 7)
     torch.testing.assert_close(actor(small), 2.0 * torch.tanh(raw / 2.0))
+
+
+def test_reference_dropout_does_not_act_in_the_critic_targets(rng, learner_cfg):
+    """RLT drops A_ref from the actor's input while it trains; the critic's TD target uses pi(c') and must
+    not depend on that draw: two critic updates from the same state and batch under different torch seeds
+    (the only thing the dropout mask depends on) give the same critic."""
+    learner = Learner(small_refiner("rlt", reference_dropout=0.5), learner_cfg)
+    assert learner.refiner_cfg.actor_reference_dropout == 0.5
+    batch = learner.prepare_batch(filled_replay(rng).sample(16, rng))
+    modules = (learner.critics, learner.critics_target, learner.critic_optimizer)
+    start = [copy.deepcopy(m.state_dict()) for m in modules]
+    after = []
+    for seed in (0, 1):
+        for m, state in zip(modules, start):
+            m.load_state_dict(copy.deepcopy(state))
+        learner.actor.train()
+        torch.manual_seed(seed)
+        learner.critic_update(batch)
+        after.append(copy.deepcopy(learner.critics.state_dict()))
+    assert all(torch.equal(after[0][k], after[1][k]) for k in after[0])
+    assert learner.actor.training  # the actor's own update still trains with the dropout
+    # the dropout itself is live in train mode, so the equality above is not vacuous
+    torch.manual_seed(0)
+    first = learner.actor(batch["next_groups"])
+    torch.manual_seed(1)
+    assert not torch.equal(first, learner.actor(batch["next_groups"]))

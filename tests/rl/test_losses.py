@@ -25,8 +25,43 @@ def test_q_ic_target_boundary_is_minus_c_int_without_bootstrap():
     done = torch.zeros(3, dtype=torch.bool)
     next_q = torch.tensor([5.0, 5.0, 5.0])  # a large human-segment value must not leak into the boundary
     boundary = torch.tensor([True, False, False])
-    y = losses.q_ic_target(reward, discount, done, next_q, boundary, c_int=1.0)
+    failure = torch.zeros(3, dtype=torch.bool)
+    y = losses.q_ic_target(reward, discount, done, next_q, boundary, failure, c_int=1.0)
     torch.testing.assert_close(y, torch.tensor([-1.0, 0.2 + 4.5, 4.5]))
+
+
+def test_q_ic_targets_order_success_clean_boundary_failure():
+    """One policy chunk of each kind, labelled from per-step records by label_chunks as the replay does.
+
+    Hand-computed (gamma 0.99, K 10, c_int 1): success at step 5 -> 0.99^4 = 0.96059601; a clean chunk
+    bootstrapping onto the lowest value a censored return can take (-c_int) -> -0.99^10 = -0.90438208;
+    a boundary -> -1 whatever the human segment is worth; a failure at step 7 -> -1 (R = 0 would be above
+    the boundary: the ordering a fast self-inflicted failure must not win).
+    """
+    from lerobot_torl.rl.chunks import label_chunks
+
+    gamma, c_int, k = 0.99, 1.0, 10
+    # rows: success | clean, then a policy chunk | boundary, then the human's chunk | failure
+    human = np.zeros((5, k))
+    human[3] = 1.0
+    reward = np.zeros((5, k))
+    reward[0, 4] = 1.0
+    terminated = np.zeros((5, k), bool)
+    terminated[0, 4] = terminated[4, 6] = True
+    valid = np.ones((5, k), bool)
+    valid[0, 5:] = valid[4, 7:] = False
+    episodes = [slice(0, 1), slice(1, 2), slice(2, 4), slice(4, 5)]
+    parts = [label_chunks(human[e], reward[e], terminated[e], valid[e], gamma=gamma, rho_int=0.5) for e in episodes]
+    cat = lambda name: torch.as_tensor(np.concatenate([getattr(lab, name) for lab in parts]))  # noqa: E731
+    next_q = torch.tensor([7.0, -c_int, 5.0, 5.0, 7.0])  # success/failure are done: their 7.0 must not count
+    y = losses.q_ic_target(cat("reward"), cat("discount"), cat("done"), next_q, cat("boundary"), cat("failure"), c_int)
+    success, clean, boundary, failure = y[0].item(), y[1].item(), y[2].item(), y[4].item()
+    assert success == pytest.approx(0.99**4) and clean == pytest.approx(-(0.99**10))
+    assert boundary == -c_int and failure == -c_int
+    assert success > clean > boundary >= failure
+    # the labels behind it: only the terminal chunk without reward is a failure
+    assert cat("failure").tolist() == [False, False, False, False, True]
+    assert cat("boundary").tolist() == [False, False, True, False, False]
 
 
 def test_q_ic_loss_excludes_intervention_dominated_chunks():

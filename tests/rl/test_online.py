@@ -51,7 +51,7 @@ def test_schedule_counts_snapshots_and_checkpoints(tmp_path):
     assert result["trials"] == 3 and len(runner.replay) == online + warm  # evaluation stores nothing
 
 
-def test_resume_continues_from_checkpoint_and_replay(tmp_path):
+def test_resume_continues_from_checkpoint_and_replay(tmp_path, capsys):
     first = make_runner(tmp_path / "run", SCHEDULE, wait_for_learner=True)
     first.train()
     chunks, steps = len(first.replay), first.learner.step_count
@@ -66,8 +66,14 @@ def test_resume_continues_from_checkpoint_and_replay(tmp_path):
         writer.writeheader()
         writer.writerows(old_rows)
     longer = ScheduleConfig(**{**SCHEDULE.__dict__, "total_chunks": 48})
+    capsys.readouterr()
     second = make_runner(tmp_path / "run", longer, resume=True, wait_for_learner=True)
     assert second.learner.step_count == steps and len(second.replay) == chunks
+    # What was resumed is on stdout (LeRobot silences INFO logging), even with the progress bars off.
+    resumed = capsys.readouterr().out
+    assert f"learner step {steps}, {chunks} chunks in replay ({first.warmup_chunks()} warmup, {first.online_chunks()} online), " \
+           f"{len(old_rows)} episodes logged" in resumed, resumed
+    assert str(first.last_checkpoint()) in resumed
     second.train()  # warmup is not repeated
     with log.open() as fh:
         rows = list(csv.DictReader(fh))
@@ -110,3 +116,72 @@ def test_a_window_that_never_opens_fails_loudly(tmp_path):
     with pytest.raises(RuntimeError, match="never entered the latch_lock window"):
         runner.train()
     assert len(runner.stats) == 3
+
+
+class WindowedEnv:
+    """Six chunks, truncated after the last; the refiner's window is open on the chunks flagged in
+    ``window``; the human controls the chunks flagged in ``human``. Records every chunk it was given."""
+
+    stage = "latch_lock"
+
+    def __init__(self, window, human):
+        self.window, self.human = window, human
+
+    def reset(self, seed=None):
+        self.t, self.given = 0, []
+        return {"t": 0}
+
+    def in_window(self, obs):
+        return self.window[obs["t"]]
+
+    def execute(self, chunk, *, allow_intervention=True):
+        from lerobot_torl.rl.interfaces import ChunkOutcome
+
+        t, k = self.t, DIMS.chunk
+        self.t += 1
+        self.given.append(np.asarray(chunk, np.float32))
+        human = np.full(k, float(self.human[t] and allow_intervention))
+        return {"t": self.t}, ChunkOutcome(np.asarray(chunk, np.float32), human, np.zeros(k), False, self.t >= len(self.window), False)
+
+    def close(self):
+        pass
+
+
+class CountingReference:
+    """A reference whose query at chunk t has proprio t (and A_ref t), so rows name the chunk they came from."""
+
+    def reset(self):
+        pass
+
+    def query(self, obs):
+        from lerobot_torl.rl.context import ReferenceQuery
+
+        t, d = float(obs["t"]), DIMS
+        return ReferenceQuery(np.zeros(d.z_vla), np.full(d.proprio, t), np.full((d.chunk, d.action), t),
+                              np.zeros((d.chunk, d.wrench)), np.zeros(d.wrench), np.zeros((d.history, d.wrench)))
+
+
+@pytest.mark.parametrize("phase", ["warmup", "online"])
+def test_only_chunks_inside_the_window_are_stored_and_a_window_exit_ends_a_segment(tmp_path, phase):
+    window = [False, True, True, False, True, False]
+    human = [False, False, False, False, True, False]  # the human holds the re-entered window's only chunk
+    env = WindowedEnv(window, human)
+    refiner = RefinerConfig(dims=DIMS, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
+    runner = OnlineRunner(env, CountingReference(), refiner, LearnerConfig(batch_size=8), SCHEDULE, tmp_path / "run", progress=False)
+    stats = runner.run_episode(phase, use_actor=phase == "online")
+    rows = runner.replay.rows(np.arange(len(runner.replay)))
+    assert stats.chunks == 6 and rows["proprio"][:, 0].tolist() == [1.0, 2.0, 4.0]  # the in-window chunks only
+    for t in (0, 3, 5):  # outside the window the reference chunk was executed
+        np.testing.assert_array_equal(env.given[t], np.full((DIMS.chunk, DIMS.action), float(t)))
+    assert rows["segment_end"].tolist() == [0, 1, 1]
+    # a window exit bootstraps onto the first context past the window, undiscounted by a terminal flag
+    assert rows["next_proprio"][:, 0].tolist() == [2.0, 3.0, 5.0]
+    assert not rows["done"].any() and np.allclose(rows["discount"], 0.99**DIMS.chunk)
+    # row 1 is policy and row 2 human-dominated, but chunk 3 came between them: no boundary across the gap
+    assert rows["intervention_dominated"].tolist() == [False, False, True] and not rows["boundary"].any()
+    assert runner.replay.num_sampleable == 3  # the episode ended outside the window and is closed
+    versions = rows["actor_version"]
+    assert (versions >= 0).all() if phase == "online" else (versions == -1).all()
+    assert runner.online_chunks() == (3 if phase == "online" else 0)
+    loaded = ChunkReplay.load(tmp_path / "run" / "replay")
+    assert loaded.column("segment_end").tolist() == [0, 1, 1] and not loaded.labels().boundary.any()

@@ -151,18 +151,22 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, 
     assert len(arm.joint_commands) >= 41 and arm.frames(0x471)[-1].data[1] == 0x01
 
 
-def test_torl_online_needs_env_or_robot_and_teleop(tmp_path):
-    import draccus
-
+def test_torl_online_needs_env_or_robot_and_teleop(tmp_path, capsys):
     from lerobot_torl.rl import online_cli
 
+    # A bad flag combination is one "torl-online: error: ..." line on stderr and exit 2 (config_errors.parse_or_exit),
+    # before the output directory exists.
+    out = tmp_path / "run"
     for argv, message in (([], "--env.type"), (["--env.type=toy_latch", "--robot.type=piper_pika", "--teleop.type=piper_pika_teleop"], "not both"),
                           (["--robot.type=piper_pika"], "--teleop.type"),
                           (["--robot.type=piper_pika", "--teleop.type=piper_pika_teleop", "--wait_for_learner=true"], "sim only")):
-        with pytest.raises(draccus.utils.ParsingError) as excinfo:
-            online_cli.main([*argv, f"--output_dir={tmp_path}"])
-        cause = excinfo.value.__cause__ or excinfo.value.__context__
-        assert message in str(cause), (argv, cause)
+        with pytest.raises(SystemExit) as excinfo:
+            online_cli.main([*argv, f"--output_dir={out}"])
+        assert excinfo.value.code == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("torl-online: error: ") and message in err, (argv, err)
+        assert "Traceback" not in err
+        assert not out.exists()
 
 
 def test_estimator_routed_reference_marks_the_window_from_the_gate():

@@ -112,3 +112,19 @@ def test_open_episode_is_closed_on_load(tmp_path, rng):
 def test_load_names_missing_manifest(tmp_path):
     with pytest.raises(FileNotFoundError, match="manifest.json"):
         ChunkReplay.load(tmp_path)
+
+
+def test_a_replay_written_before_segment_end_existed_still_loads(rng, tmp_path):
+    from safetensors.numpy import load_file, save_file
+
+    replay = ChunkReplay(SMALL_DIMS, gamma=0.99, rho_int=0.5, directory=tmp_path)
+    replay.add(record(rng, 0))
+    replay.add(record(rng, 0, human_steps=6, last=True))
+    replay.flush()
+    for shard in tmp_path.glob("shard-*.safetensors"):  # what an older version wrote: no segment_end column
+        tensors = load_file(str(shard))
+        del tensors["segment_end"]
+        save_file(tensors, str(shard))
+    loaded = ChunkReplay.load(tmp_path)
+    assert loaded.column("segment_end").tolist() == [0, 0]
+    assert loaded.labels().boundary.tolist() == [True, False]  # adjacent rows still hand over

@@ -79,3 +79,56 @@ def test_a_resumed_run_draws_new_training_scenes_and_scored_trials_keep_their_se
     resumed.evaluate(2, use_actor=False)
     assert draws == first_draws and draws[0] != draws[1]  # reseeded per scored trial, by the trial's seed
     env.close()
+
+
+def saved_estimator(path, z_vla=16):
+    from lerobot_torl.rl.config import EstimatorConfig
+    from lerobot_torl.rl.estimator import StageEstimator, save_estimator
+
+    cfg = EstimatorConfig(stage_labels=tuple(DEFAULT_STAGE_LABELS), d_model=16, num_layers=1, num_heads=2, use_vla_token=False, dims=ContextDims(z_vla=z_vla))
+    return save_estimator(StageEstimator(cfg), path)
+
+
+def scripted_predictions(router, sequence):
+    """Replace the estimator's output by (label, confidence) per query, in order; the real gate still decides."""
+    calls = iter(sequence)
+
+    def predict(*_):
+        label, confidence = next(calls)
+        return np.array([DEFAULT_STAGE_LABELS.index(label)]), np.array([confidence])
+
+    router.model.predict = predict
+
+
+def test_torl_online_on_the_twin_routes_by_the_estimator_and_gate(tmp_path):
+    import pytest
+
+    from lerobot_torl.rl.online_cli import LatchboxEnvConfig
+    from lerobot_torl.rl.routing import EstimatorRoutedReference
+
+    with pytest.raises(ValueError, match="--env.estimator_path=.*--env.routing=ground_truth"):
+        LatchboxEnvConfig().build("latch_lock")  # neither: no silent ground-truth routing
+    estimator = saved_estimator(tmp_path / "estimator")
+    env, reference, dims = LatchboxEnvConfig(estimator_path=str(estimator), z_vla_dim=16).build("latch_lock")
+    assert isinstance(reference, EstimatorRoutedReference) and env.routing == "estimator"
+    # confident latch_lock from the first query (accepted at the second), unsure from the 7th on
+    scripted_predictions(reference.router, [("latch_lock", 0.95)] * 6 + [("latch_lock", 0.3)] * 100)
+    refiner = RefinerConfig(dims=dims, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
+    schedule = ScheduleConfig(warmup_chunks=10, warmup_updates=4, snapshot_every=5, checkpoint_every=50, total_chunks=3)
+    runner = OnlineRunner(env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False)
+    stats = runner.run_episode("warmup", use_actor=False, allow_intervention=False)
+    assert stats.chunks > 8
+    rows = runner.replay.rows(np.arange(len(runner.replay)))
+    # queries 1-6 are the refiner's (the 7th is the first unsure one: the route holds), the 8th falls back to base
+    assert len(rows["stage"]) == 6 and rows["segment_end"].tolist() == [0] * 5 + [1]
+    # the stored stage is the twin's ground truth: the estimator routed chunks the true window does not hold
+    assert rows["stage"][0] == DEFAULT_STAGE_LABELS.index("base")
+
+    # torl-online's scored trials route the same way: an estimator that never names the stage keeps the refiner out
+    scripted_predictions(reference.router, [("base", 0.99)] * 1000)
+    routed = []
+    act = runner._act
+    runner._act = lambda query, use_actor, explore: routed.append(use_actor) or act(query, use_actor, explore)
+    runner.evaluate(1, use_actor=True)
+    assert routed and not any(routed)
+    env.close()

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from robot_fakes import driver_settings, new_channel
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data.schema import STATE_NAMES, WRENCH_NAMES
 from lerobot_torl.robots.piper_pika.constants import MILLIDEG_PER_RAD, default_joint_limits
 from lerobot_torl.robots.piper_pika.driver import EmergencyStopError, PiperPikaDriver, PiperPikaError
@@ -207,9 +208,9 @@ def test_settings_validation_names_the_field():
 
     from robot_fakes import fake_pads
 
-    with pytest.raises(ValueError, match="tactile"):
+    with pytest.raises(ConfigError, match="tactile"):
         PiperPikaSettings(tactile={"left": fake_pads()["left"]})
-    with pytest.raises(ValueError, match="rest_pose"):
+    with pytest.raises(ConfigError, match="rest_pose"):
         PiperPikaSettings(tactile=fake_pads(), rest_pose=[0.0] * 5)
     with pytest.raises(ValueError, match="empty"):
         PiperPikaSettings(tactile=fake_pads(), joint_limits_lower=[3.0] * 6).joint_limits()

@@ -257,3 +257,19 @@ def test_torl_record_discards_an_attempt_with_a_stale_pad(rig, tmp_path):
     report = assert_valid(root)  # no NaN reached the dataset
     assert report.episodes == 1
     assert np.all(np.isfinite(load_columns(root, [schema.WRENCH])[schema.WRENCH]))
+
+
+def test_torl_record_refuses_taxel_pads_whose_grid_is_not_the_schemas_before_recording():
+    from types import SimpleNamespace
+
+    from robot_fakes import fake_pads
+
+    from lerobot_torl.robots.record import _schema_options
+
+    cfg = SimpleNamespace(taxels=True, image_height=None, image_width=None, stage_labels=["base"],
+                          dataset=SimpleNamespace(video=False, fps=20))
+    pads = fake_pads()
+    assert _schema_options(cfg, SimpleNamespace(config=SimpleNamespace(cameras={}, tactile=pads))).include_taxels
+    pads["left"] = fake_pads(rows=6, cols=8)["left"]  # same 144 values, rows and columns swapped
+    with pytest.raises(ValueError, match=r"--robot.tactile.left is 6 x 8 taxels.*\(8, 6, 3\)"):
+        _schema_options(cfg, SimpleNamespace(config=SimpleNamespace(cameras={}, tactile=pads)))

@@ -11,6 +11,7 @@ import pytest
 
 from torl_testing import wait_until
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.robots.tactile import (
     FakeTactileConfig,
     ReplayTactileConfig,
@@ -103,9 +104,9 @@ def test_tare_subtracts_the_unloaded_reading(fake_pad):
 
 
 def test_config_rejects_slow_stale_detection():
-    with pytest.raises(ValueError, match="100 ms"):
+    with pytest.raises(ConfigError, match="100 ms"):
         FakeTactileConfig(stale_after_s=0.5)
-    with pytest.raises(ValueError, match="sample period"):
+    with pytest.raises(ConfigError, match="sample period"):
         FakeTactileConfig(fps=10, stale_after_s=0.05)
 
 

@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.robots.piper_pika.pika_serial import opening_from_motor_angle
 from lerobot_torl.robots.teleop.inputs import EvdevPedalInput, QueueInput, pack_input_event
 from lerobot_torl.robots.teleop.intervention import InterventionSettings, InterventionTeleopCore
@@ -125,9 +126,9 @@ def test_silent_leader_is_reported():
 
 
 def test_settings_validation():
-    with pytest.raises(ValueError, match="releases"):
+    with pytest.raises(ConfigError, match="releases"):
         InterventionSettings(takeover_input="terminal", takeover_mode="hold")
-    with pytest.raises(ValueError, match="gripper_source"):
+    with pytest.raises(ConfigError, match="gripper_source"):
         InterventionSettings(gripper_source="joystick")
 
 

@@ -7,7 +7,8 @@ from lerobot_torl.rl.sim_adapter import build_latchbox
 from lerobot_torl.envs.physics import GRIPPER_CATEGORIES, STATIC_CATEGORIES
 
 cfg = types.SimpleNamespace(task="latch", seed=int(sys.argv[2]) if len(sys.argv) > 2 else 5, reference_path=os.environ.get("REFERENCE", "/tmp/lt/train/torl/checkpoints/001500/pretrained_model"),
-                            token_encoder_path=os.environ.get("TOKEN_ENCODER", "/tmp/lt/token_encoder"), z_vla_dim=None, image_height=48, image_width=64, supervisor_latch_precursors=(sys.argv[3] != "off") if len(sys.argv) > 3 else True)
+                            token_encoder_path=os.environ.get("TOKEN_ENCODER", "/tmp/lt/token_encoder"), z_vla_dim=None, image_height=48, image_width=64, supervisor_latch_precursors=(sys.argv[3] != "off") if len(sys.argv) > 3 else True,
+                            routing="ground_truth", estimator_path=None, device="cpu")  # no refiner here: the window only marks chunks
 env, ref, dims = build_latchbox(cfg, "latch_lock")
 import torch; torch.set_num_threads(1)
 sup = env.supervisor

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from lerobot.configs import PreTrainedConfig
 
 from lerobot_torl.policies.inference_only import InferenceOnlyConfig
+from lerobot_torl.config_errors import ConfigError
 from lerobot.utils.constants import OBS_ENV_STATE
 
 TASKS = ("coffee_cup", "latch", "egg", "full_task")
@@ -30,7 +31,7 @@ class TorlScriptedConfig(InferenceOnlyConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.task not in TASKS:
-            raise ValueError(f"--policy.task={self.task!r}; expected one of {list(TASKS)}")
+            raise ConfigError(f"--policy.task={self.task!r}; expected one of {list(TASKS)}")
 
     def validate_features(self) -> None:
         if self.input_features and OBS_ENV_STATE not in self.input_features:

@@ -13,8 +13,11 @@ from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
 from lerobot_torl.data.schema import WRENCH
 from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
+from lerobot_torl.envs.tasks import TASK_DESCRIPTIONS
 
 from .configuration_scripted import TorlScriptedConfig
+
+_TASK_OF_DESCRIPTION = {description: task for task, description in TASK_DESCRIPTIONS.items()}
 
 
 class TorlScriptedPolicy(PreTrainedPolicy):
@@ -49,6 +52,7 @@ class TorlScriptedPolicy(PreTrainedPolicy):
         for key in (OBS_STATE, WRENCH, OBS_ENV_STATE):
             if key not in batch:
                 raise KeyError(f"torl_scripted needs '{key}' in the observation (got {sorted(batch)})")
+        self._check_task(batch.get("task"))
         state = batch[OBS_STATE].detach().cpu().numpy()
         batch_size = state.shape[0]
         while len(self._experts) < batch_size:
@@ -63,6 +67,18 @@ class TorlScriptedPolicy(PreTrainedPolicy):
             for i in range(batch_size)
         ])
         return torch.from_numpy(actions.astype(np.float32)).to(batch[OBS_STATE].device)
+
+    def _check_task(self, descriptions) -> None:
+        """One task's plan run in another task's scene scores 0 % without an error; lerobot-eval passes the env's
+        task description as ``batch["task"]``, so a latch-box description names the env's task. Other prompts
+        (a caller's own) are not checked."""
+        if descriptions is None:
+            return
+        for description in [descriptions] if isinstance(descriptions, str) else descriptions:
+            env_task = _TASK_OF_DESCRIPTION.get(description)
+            if env_task is not None and env_task != self.config.task:
+                raise ValueError(f"torl_scripted was made for --policy.task={self.config.task} but the env runs the "
+                                 f"{env_task!r} task (--env.task={env_task}): give both the same task")
 
 
 def save_scripted_policy(directory: str | Path, task: str, imperfect: bool = False, seed: int = 0) -> Path:

@@ -1,4 +1,4 @@
-"""Config of the Stage I reference policy ``torl_reference`` (method.md §3, baselines §5).
+"""Config of the Stage I reference policy ``torl_reference`` (TORL-VLA paper, Stage I: appendix A.3.2; baselines: A.3.1).
 
 A subclass of LeRobot's ``PI05Config``: every pi0.5 field (chunk size, flow-matching schedule, optimizer
 and scheduler presets, image resolution, tokenizer length, ...) keeps its meaning; the fields below add the
@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.policies.pi05.configuration_pi05 import PI05Config
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+from lerobot_torl.config_errors import ConfigError, check_choice
 
 WRENCH_KEY = "observation.wrench"
 STATE_DIM = 7  # 6 joints + gripper (lerobot_torl.data.schema.STATE_DIM)
@@ -95,6 +97,12 @@ class TorlReferenceConfig(PI05Config):
     # re-plans do not jump between the demonstrations' timings. An evaluation-time switch; measured in
     # docs/reference.md (learnability ladder).
     inference_noise_scale: float = 1.0
+    # Re-planning near contact, an evaluation-time switch (docs/reference.md, learnability ladder): while either
+    # fingertip's normal force exceeds contact_force_threshold (N), the chunk is cut and re-planned after
+    # contact_n_action_steps executed steps instead of n_action_steps, so a grip or press reacts to what the
+    # pads feel while free-space motion still runs whole chunks. None: off (the paper's fixed K).
+    contact_n_action_steps: int | None = None
+    contact_force_threshold: float = 0.5
 
     # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone: pi05 keeps pi0.5's
     # fine-tuning values (2.5e-5 -> 2.5e-6); small trains from scratch and needs ~20x more (5e-4 -> 5e-5): at
@@ -122,26 +130,35 @@ class TorlReferenceConfig(PI05Config):
         if self.tokenizer_max_length is None:
             self.tokenizer_max_length = TOKENIZER_MAX_LENGTHS.get(self.tokenizer, TOKENIZER_MAX_LENGTHS["paligemma"])
         if not 0.0 <= self.inference_noise_scale <= 1.0:
-            raise ValueError(f"--policy.inference_noise_scale must be in [0, 1], got {self.inference_noise_scale}")
+            raise ConfigError(f"--policy.inference_noise_scale must be in [0, 1], got {self.inference_noise_scale}")
+        if self.contact_n_action_steps is not None and not 1 <= self.contact_n_action_steps <= self.n_action_steps:
+            raise ConfigError(f"--policy.contact_n_action_steps must be in [1, --policy.n_action_steps="
+                              f"{self.n_action_steps}] or None, got {self.contact_n_action_steps}")
+        if self.contact_n_action_steps is not None and self.fusion == "none":
+            raise ConfigError("--policy.contact_n_action_steps needs a policy that reads the fingertips; "
+                              "--policy.fusion=none is the touch-blind baseline (a touch-triggered re-plan would give "
+                              "it touch)")
+        if self.contact_force_threshold <= 0:
+            raise ConfigError(f"--policy.contact_force_threshold must be > 0 N, got {self.contact_force_threshold}")
         if self.tokenizer_max_length < 1:
-            raise ValueError(f"--policy.tokenizer_max_length must be >= 1, got {self.tokenizer_max_length}")
+            raise ConfigError(f"--policy.tokenizer_max_length must be >= 1, got {self.tokenizer_max_length}")
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
         if self.use_relative_actions:
-            raise ValueError("--policy.use_relative_actions must stay false: torl_reference converts chunks to deltas "
+            raise ConfigError("--policy.use_relative_actions must stay false: torl_reference converts chunks to deltas "
                              "relative to the query state inside the policy (method §2) and outputs absolute targets")
         if self.tokenizer == "torl_offline" and self.backbone == "pi05" and self.pretrained_backbone:
-            raise ValueError(
+            raise ConfigError(
                 "--policy.tokenizer=torl_offline cannot drive pretrained pi0.5 weights (their embedding rows are "
                 "PaliGemma token ids); use --policy.tokenizer=paligemma with --policy.pretrained_backbone"
             )
         if self.predict_future_wrench_effective and STATE_DIM + self.wrench_dim > self.max_action_dim:
-            raise ValueError(
+            raise ConfigError(
                 f"the joint variable needs {STATE_DIM}+{self.wrench_dim} dims but max_action_dim={self.max_action_dim}"
             )
         if self.num_experts < 1 or not 1 <= self.forcevla_top_k <= self.num_experts:
-            raise ValueError(f"need num_experts >= 1 and 1 <= forcevla_top_k <= num_experts, got "
+            raise ConfigError(f"need num_experts >= 1 and 1 <= forcevla_top_k <= num_experts, got "
                              f"{self.num_experts}, {self.forcevla_top_k}")
 
     # What each fusion actually switches on, in one place (the model and the docs read these).
@@ -216,5 +233,4 @@ class TorlReferenceConfig(PI05Config):
 
 
 def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ValueError(f"--policy.{name}={value!r} is not one of {list(choices)}")
+    check_choice(f"--policy.{name}", value, choices)

@@ -1,4 +1,4 @@
-"""TORL-VLA Stage I reference policy (method.md §3) on LeRobot's pi0.5, plus its baselines (§5).
+"""TORL-VLA Stage I reference policy (the paper's Stage I, appendix A.3.2) on LeRobot's pi0.5, plus its baselines (A.3.1).
 
 What is LeRobot's and what is ours:
 - LeRobot (reused unchanged): ``PI05Pytorch.embed_prefix``/``embed_suffix``/``denoise_step``, the joint-attention
@@ -7,7 +7,7 @@ What is LeRobot's and what is ours:
 - Ours: the wrench guidance G_t (``wrench_modules.WrenchGuidance``), the joint action+wrench flow variable,
   delta-chunk actions, the masked loss with lambda_w, strict pi0.5 weight loading, ``reference_query``.
 
-Where the guidance enters [decision, method §3.5]: S is the action expert's final (normed) hidden states and
+Where the guidance enters [a decision where the paper is silent, docs/reference.md]: S is the action expert's final (normed) hidden states and
 G_t is added before the joint head: v = action_out_proj(S + G_t). Since the head is linear this equals
 ``denoise_step(...) + G_t W_out^T``, so LeRobot's sampler and KV cache run unchanged and G_t (which depends
 on the observation only) is computed once per query.
@@ -42,6 +42,7 @@ from lerobot_torl.data.processor_steps import (
     WRENCH_HISTORY,
     register_training_dataset,
 )
+from lerobot_torl.data.schema import PAD_NORMAL_INDICES
 from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history
 
 from .processor_torl_reference import check_dataset_fps  # also registers torl_tokenizer_processor for loading
@@ -403,9 +404,26 @@ class TorlReferencePolicy(PI05Policy):
         query = self.reference_query(batch, noise=noise)
         return {"absolute": query.wrench_future, "residual": query.wrench_residual}
 
+    def pad_normal_force(self, batch: dict[str, Tensor]) -> Tensor:
+        """(B,) the larger of the two fingertips' normal forces (N) of this step's ``observation.wrench``."""
+        self._check_stats("wrench")
+        wrench = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
+        return wrench[:, list(PAD_NORMAL_INDICES)].amax(dim=-1)
+
+    def _contact_replan_due(self, batch: dict[str, Tensor]) -> bool:
+        """True when the queued chunk should be cut: contact re-planning is on, ``contact_n_action_steps`` of
+        the chunk have run and a fingertip is in contact (any env of the batch: they share one queue)."""
+        steps = self.config.contact_n_action_steps
+        if steps is None or len(self._action_queue) == 0 or WRENCH_KEY not in batch:
+            return False
+        executed = self.config.n_action_steps - len(self._action_queue)
+        return executed >= steps and bool((self.pad_normal_force(batch) > self.config.contact_force_threshold).any())
+
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor]) -> Tensor:
         self.observe_wrench(batch)
+        if self._contact_replan_due(batch):
+            self._action_queue.clear()
         return super().select_action(batch)
 
     def get_optim_params(self):

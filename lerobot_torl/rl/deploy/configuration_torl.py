@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import PreTrainedConfig
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.policies.inference_only import InferenceOnlyConfig
 
 
@@ -30,7 +31,7 @@ class TorlConfig(InferenceOnlyConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.fixed_route != "base" and self.fixed_route not in self.refiners:
-            raise ValueError(f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}")
+            raise ConfigError(f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}")
 
     def validate_features(self) -> None:
         pass

@@ -48,21 +48,42 @@ class TorlPolicy(PreTrainedPolicy):
         self.config = config
         # The parts are referenced by path, not copied; this buffer is all the policy's own checkpoint holds.
         self.register_buffer("queries", torch.zeros((), dtype=torch.int64))
-        self.refiners = {stage: load_actor(path) for stage, path in config.refiners.items()}
+        device = config.device or "cpu"
+        self.refiners = {stage: load_actor(path, device=device) for stage, path in config.refiners.items()}
         widths = {cfg.dims.z_vla for _, _, cfg in self.refiners.values()}
         self.estimator = None
         if config.estimator_path:
             from lerobot_torl.rl.estimator import load_estimator
 
-            self.estimator = load_estimator(config.estimator_path)
+            self.estimator = load_estimator(config.estimator_path).to(device)
             if self.estimator.cfg.use_vla_token:
                 widths.add(self.estimator.cfg.dims.z_vla)
         if len(widths) > 1:
             raise ValueError(f"refiners/estimator disagree on the z_vla width: {sorted(widths)}")
         self.dims = ContextDims(z_vla=widths.pop() if widths else ContextDims().z_vla, chunk=config.chunk_steps)
-        self.reference = TorlReferenceSide(config.reference_path, self.dims, config.task_description, config.token_encoder_path) if config.reference_path else None
+        self.reference = (TorlReferenceSide(config.reference_path, self.dims, config.task_description, config.token_encoder_path, device=device)
+                          if config.reference_path else None)
         self.route_counts: dict[str, int] = {}
         self._rows: list[_Row] = []
+
+    def parts(self) -> list[torch.nn.Module]:
+        """Every module the policy runs: the reference (+ token encoder), the estimator, each refiner."""
+        modules = [] if getattr(self, "reference", None) is None else self.reference.modules()
+        if getattr(self, "estimator", None) is not None:
+            modules.append(self.estimator)
+        for actor, normalizer, _ in getattr(self, "refiners", {}).values():
+            modules += [actor, normalizer]
+        return modules
+
+    def _apply(self, fn, *args, **kwargs):
+        # The parts are referenced by path and kept out of this module's state dict, so .to()/.cuda() (what
+        # lerobot-eval's make_policy calls) reach them only through here.
+        super()._apply(fn, *args, **kwargs)
+        for module in self.parts():
+            module._apply(fn, *args, **kwargs)
+        if getattr(self, "reference", None) is not None:
+            self.reference.set_device(self.queries.device)
+        return self
 
     def _router(self):
         if self.estimator is None:
@@ -99,7 +120,7 @@ class TorlPolicy(PreTrainedPolicy):
         if route == BASE_ROUTE or route not in self.refiners:
             return query.a_ref
         actor, normalizer, _ = self.refiners[route]
-        return policy_chunk(actor, normalizer, stack_queries([query]))[0].numpy()
+        return policy_chunk(actor, normalizer, stack_queries([query]))[0].cpu().numpy()
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data.schema import JOINT_NAMES, PADS, STATE_NAMES, WRENCH_AXES, WRENCH_NAMES
 from lerobot_torl.robots.piper_pika import constants
 from lerobot_torl.robots.piper_pika.pika_serial import PikaGripper
@@ -97,23 +98,23 @@ class PiperPikaSettings:
 
     def __post_init__(self) -> None:
         if sorted(self.tactile) != sorted(PADS):
-            raise ValueError(f"tactile must configure exactly the pads {list(PADS)}, got {sorted(self.tactile)}")
+            raise ConfigError(f"tactile must configure exactly the pads {list(PADS)}, got {sorted(self.tactile)}")
         if not 0 <= self.speed_percent <= 100:
-            raise ValueError(f"speed_percent must be within 0..100, got {self.speed_percent}")
+            raise ConfigError(f"speed_percent must be within 0..100, got {self.speed_percent}")
         if self.stale_wrench_policy not in ("hold", "raise"):
-            raise ValueError(f"stale_wrench_policy must be 'hold' or 'raise', got '{self.stale_wrench_policy}'")
+            raise ConfigError(f"stale_wrench_policy must be 'hold' or 'raise', got '{self.stale_wrench_policy}'")
         for name in ("joint_limits_lower", "joint_limits_upper", "rest_pose"):
             value = getattr(self, name)
             if value is not None and len(value) != len(JOINT_NAMES):
-                raise ValueError(f"{name} needs {len(JOINT_NAMES)} values (rad), got {len(value)}")
+                raise ConfigError(f"{name} needs {len(JOINT_NAMES)} values (rad), got {len(value)}")
         if self.max_relative_target is not None and self.max_relative_target <= 0:
-            raise ValueError(f"max_relative_target must be positive or None, got {self.max_relative_target}")
+            raise ConfigError(f"max_relative_target must be positive or None, got {self.max_relative_target}")
         if not 0 < self.gripper_max_opening_m <= constants.PIKA_MAX_OPENING_M:
-            raise ValueError(
+            raise ConfigError(
                 f"gripper_max_opening_m must be in (0, {constants.PIKA_MAX_OPENING_M}] m, got {self.gripper_max_opening_m}"
             )
         if self.max_pad_force_n <= 0 or not 0 < self.wrench_guard_release_ratio <= 1:
-            raise ValueError("max_pad_force_n must be > 0 and wrench_guard_release_ratio within (0, 1]")
+            raise ConfigError("max_pad_force_n must be > 0 and wrench_guard_release_ratio within (0, 1]")
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
         lower, upper = (np.array(v) for v in constants.default_joint_limits())

@@ -1,7 +1,7 @@
 """AgileX Pika gripper / Pika Sense over USB serial, implemented from the vendor protocol.
 
 Written here (not ``agx-pypika``) because that SDK's import name ``pika`` collides with the RabbitMQ
-client and it drags in GUI/tracker dependencies. Protocol (``pika/serial_comm.py``, hardware.md §4.1):
+client and it drags in GUI/tracker dependencies. Protocol (the vendor SDK's ``pika/serial_comm.py``):
 
 - 460800 baud 8N1. The device streams UTF-8 JSON objects (``\\r\\n`` inside, trailing commas allowed):
   gripper ``{"motor": {"Speed": rad/s, "Current": mA, "Position": rad}, "motorstatus": {"Voltage": V,

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import draccus
 
+from lerobot_torl.config_errors import ConfigError
 # A sensor whose newest sample is older than this is stale; the issue requires detection within 100 ms.
 MAX_STALE_AFTER_S = 0.1
 
@@ -32,16 +33,16 @@ class TactileSensorConfig(draccus.ChoiceRegistry, abc.ABC):
 
     def __post_init__(self) -> None:
         if self.rows <= 0 or self.cols <= 0:
-            raise ValueError(f"tactile rows/cols must be positive, got rows={self.rows} cols={self.cols}")
+            raise ConfigError(f"tactile rows/cols must be positive, got rows={self.rows} cols={self.cols}")
         if self.fps <= 0:
-            raise ValueError(f"tactile fps must be positive, got {self.fps}")
+            raise ConfigError(f"tactile fps must be positive, got {self.fps}")
         if not 0.0 < self.stale_after_s <= MAX_STALE_AFTER_S:
-            raise ValueError(
+            raise ConfigError(
                 f"tactile stale_after_s must be in (0, {MAX_STALE_AFTER_S}] s so a dead sensor is caught "
                 f"within 100 ms, got {self.stale_after_s}"
             )
         if self.stale_after_s < 1.0 / self.fps:
-            raise ValueError(
+            raise ConfigError(
                 f"tactile stale_after_s={self.stale_after_s} s is shorter than one sample period at "
                 f"fps={self.fps} ({1.0 / self.fps:.3f} s): every sample would read as stale"
             )

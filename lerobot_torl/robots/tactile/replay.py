@@ -66,12 +66,12 @@ class ReplayTactileSensor(TactileSensor):
         shape = (n, self.config.rows, self.config.cols, 3)
         if has_taxels:
             taxels = np.asarray(data[taxel_column][keep], dtype=np.float32)
-            if taxels.size != int(np.prod(shape)):
+            if taxels.shape != shape:  # same element count with rows and columns swapped is still wrong
                 raise TactileError(
                     f"{root}: column '{taxel_column}' has shape {taxels.shape[1:]}, expected "
                     f"({self.config.rows}, {self.config.cols}, 3)"
                 )
-            self._taxels = taxels.reshape(shape)
+            self._taxels = taxels
         else:
             self._taxels = np.zeros(shape, dtype=np.float32)
         self._dataset_fps = int(info["fps"])

@@ -22,7 +22,7 @@ from lerobot_torl.robots.tactile.configs import SimTactileConfig
 class SimPadSource(Protocol):
     def read_pads(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """``{"left": (taxels (rows, cols, 3) N, wrench (6,) N / N*m), "right": (...)}`` in the pad frame,
-        sign: force applied by the object on the pad (the Tacta convention in hardware.md §6.2)."""
+        sign: force applied by the object on the pad (the project convention, docs/hardware.md §3)."""
         ...
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data.schema import JOINT_NAMES
 from lerobot_torl.robots.teleop.inputs import InputSource, KeyEvent, QueueInput, make_input
 from lerobot_torl.robots.teleop.leaders import PikaSenseGripper, PiperLeaderArm
@@ -54,15 +55,15 @@ class InterventionSettings:
 
     def __post_init__(self) -> None:
         if self.gripper_source not in ("piper_leader", "pika_sense"):
-            raise ValueError(f"gripper_source must be 'piper_leader' or 'pika_sense', got '{self.gripper_source}'")
+            raise ConfigError(f"gripper_source must be 'piper_leader' or 'pika_sense', got '{self.gripper_source}'")
         if self.takeover_input not in ("keyboard", "terminal", "pedal", "sense_button", "none"):
-            raise ValueError(
+            raise ConfigError(
                 f"takeover_input must be keyboard, terminal, pedal, sense_button or none, got '{self.takeover_input}'"
             )
         if self.takeover_mode not in ("toggle", "hold"):
-            raise ValueError(f"takeover_mode must be 'toggle' or 'hold', got '{self.takeover_mode}'")
+            raise ConfigError(f"takeover_mode must be 'toggle' or 'hold', got '{self.takeover_mode}'")
         if self.takeover_mode == "hold" and self.takeover_input == "terminal":
-            raise ValueError("takeover_mode=hold needs key releases; the terminal input has none (use toggle)")
+            raise ConfigError("takeover_mode=hold needs key releases; the terminal input has none (use toggle)")
 
 
 class InterventionTeleopCore:

@@ -1,0 +1,55 @@
+"""Training curves of the learnability ladder (docs/reference.md) from the runs' lerobot-train logs.
+
+    python scripts/plot_ladder_curves.py docs/results/ladder      # -> docs/results/ladder/loss_curves.png
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+RUNS = {  # label -> the run's log: lerobot-train's "step:... action_loss:..." lines
+    "R0 latch torl (16 nominal demos)": "train_log_r0_latch.txt",
+    "R0 latch none (16 nominal demos)": "train_log_r0_none.txt",
+    "R1 latch torl (60 imperfect demos)": "train_log_r1_latch.txt",
+    "R1 latch torl (60 imperfect demos, 8000 steps)": "train_log_r1_latch_8k.txt",
+    "R1 latch none (60 imperfect demos)": "train_log_r1_latch_none.txt",
+    "R1 latch torl (100 clean demos)": "train_log_r1c_latch.txt",
+    "R1 cup torl (60 clean demos)": "train_log_r1c_cup.txt",
+    "R1 egg torl (60 clean demos)": "train_log_r1c_egg.txt",
+}
+STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
+LOG_FREQ = 100  # every run logged with --log_freq=100; LeRobot rounds the printed step (1.1K -> "1K")
+
+
+def read_curve(path: Path) -> tuple[list[float], list[float]]:
+    losses = [float(match["loss"]) for match in map(STEP_LINE.search, path.read_text().splitlines()) if match]
+    return [LOG_FREQ * (i + 1) for i in range(len(losses))], losses
+
+
+def main(folder: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    root = Path(folder)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for label, name in RUNS.items():
+        if (root / name).is_file():
+            ax.plot(*read_curve(root / name), label=label)
+    ax.set_yscale("log")
+    ax.set_xlabel("lerobot-train step (batch 8)")
+    ax.set_ylabel("action flow-matching loss")
+    ax.set_title("Learnability ladder: small torl_reference on the 2-core CPU")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    out = root / "loss_curves.png"
+    fig.savefig(out, dpi=110)
+    return out
+
+
+if __name__ == "__main__":
+    print(main(sys.argv[1] if len(sys.argv) > 1 else "docs/results/ladder"))
