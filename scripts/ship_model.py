@@ -18,7 +18,6 @@ import dataclasses
 import json
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 COPIED = ("config.json", "model.safetensors", "train_config.json")
@@ -41,40 +40,39 @@ def ship(source: Path, target: Path, overrides: dict) -> Path:
     import lerobot_policy_torl  # noqa: F401
     from lerobot.configs.policies import PreTrainedConfig
 
+    from lerobot_torl.data.io import staged_output
+
     fields = {f.name for f in dataclasses.fields(PreTrainedConfig.get_choice_class(config["type"]))}
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise SystemExit(f"--set {unknown}: not fields of policy type {config['type']!r} (fields: {sorted(fields)})")
     config.update(overrides)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
-    for path in source.iterdir():
-        if path.name in COPIED or path.name.startswith("policy_"):
-            shutil.copy2(path, staging / path.name)
-    (staging / "config.json").write_text(json.dumps(config, indent=4) + "\n")
-    train_config_path = staging / "train_config.json"
-    if train_config_path.is_file():
-        train_config = json.loads(train_config_path.read_text())
-        for keys in MACHINE_SPECIFIC:
-            node = train_config
-            for key in keys[:-1]:
-                node = node.get(key, {})
-            if keys[-1] in node:
-                node[keys[-1]] = None
-        train_config["policy"] = config
-        train_config_path.write_text(json.dumps(train_config, indent=4) + "\n")
-    for processor_path in staging.glob("policy_*processor.json"):
-        processor = json.loads(processor_path.read_text())
-        for step in processor.get("steps", []):
-            step.get("config", {}).pop("dataset_root", None)
-        processor_path.write_text(json.dumps(processor, indent=2) + "\n")
-    card = target / "README.md"
-    if card.is_file():
-        shutil.copy2(card, staging / "README.md")
-    PreTrainedConfig.from_pretrained(staging)  # the edited config must still load and pass its checks
-    if target.exists():
-        shutil.rmtree(target)
-    staging.rename(target)
+    with staged_output(target, overwrite=True) as staging:
+        staging.mkdir(parents=True)
+        for path in source.iterdir():
+            if path.name in COPIED or path.name.startswith("policy_"):
+                shutil.copy2(path, staging / path.name)
+        (staging / "config.json").write_text(json.dumps(config, indent=4) + "\n")
+        train_config_path = staging / "train_config.json"
+        if train_config_path.is_file():
+            train_config = json.loads(train_config_path.read_text())
+            for keys in MACHINE_SPECIFIC:
+                node = train_config
+                for key in keys[:-1]:
+                    node = node.get(key, {})
+                if keys[-1] in node:
+                    node[keys[-1]] = None
+            train_config["policy"] = config
+            train_config_path.write_text(json.dumps(train_config, indent=4) + "\n")
+        for processor_path in staging.glob("policy_*processor.json"):
+            processor = json.loads(processor_path.read_text())
+            for step in processor.get("steps", []):
+                step.get("config", {}).pop("dataset_root", None)
+            processor_path.write_text(json.dumps(processor, indent=2) + "\n")
+        card = target / "README.md"
+        if card.is_file():
+            shutil.copy2(card, staging / "README.md")
+        PreTrainedConfig.from_pretrained(staging)  # the edited config must still load and pass its checks
     return target
 
 

@@ -15,7 +15,7 @@ from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTr
 from lerobot.policies.pi05.configuration_pi05 import PI05Config
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_torl.config_errors import ConfigError, check_choice
+from lerobot_torl.config_errors import ConfigError, check_choice, check_range
 
 WRENCH_KEY = "observation.wrench"
 STATE_DIM = 7  # 6 joints + gripper (lerobot_torl.data.schema.STATE_DIM)
@@ -129,19 +129,15 @@ class TorlReferenceConfig(PI05Config):
         self.scheduler_decay_lr = final if self.scheduler_decay_lr is None else self.scheduler_decay_lr
         if self.tokenizer_max_length is None:
             self.tokenizer_max_length = TOKENIZER_MAX_LENGTHS.get(self.tokenizer, TOKENIZER_MAX_LENGTHS["paligemma"])
-        if not 0.0 <= self.inference_noise_scale <= 1.0:
-            raise ConfigError(f"--policy.inference_noise_scale must be in [0, 1], got {self.inference_noise_scale}")
-        if self.contact_n_action_steps is not None and not 1 <= self.contact_n_action_steps <= self.n_action_steps:
-            raise ConfigError(f"--policy.contact_n_action_steps must be in [1, --policy.n_action_steps="
-                              f"{self.n_action_steps}] or None, got {self.contact_n_action_steps}")
+        check_range("--policy.inference_noise_scale", self.inference_noise_scale, 0.0, 1.0)
+        check_range("--policy.contact_n_action_steps", self.contact_n_action_steps, 1, self.n_action_steps,
+                    allow_none=True)
         if self.contact_n_action_steps is not None and self.fusion == "none":
             raise ConfigError("--policy.contact_n_action_steps needs a policy that reads the fingertips; "
                               "--policy.fusion=none is the touch-blind baseline (a touch-triggered re-plan would give "
                               "it touch)")
-        if self.contact_force_threshold <= 0:
-            raise ConfigError(f"--policy.contact_force_threshold must be > 0 N, got {self.contact_force_threshold}")
-        if self.tokenizer_max_length < 1:
-            raise ConfigError(f"--policy.tokenizer_max_length must be >= 1, got {self.tokenizer_max_length}")
+        check_range("--policy.contact_force_threshold", self.contact_force_threshold, 0.0, low_open=True)
+        check_range("--policy.tokenizer_max_length", self.tokenizer_max_length, 1)
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
