@@ -1,14 +1,20 @@
 """The end-to-end demo (README's main job): the paper's pipeline on the sim twin, on a CPU.
 
-    python -m lerobot_torl.demo [--quick] [--out demo_output]
+    python -m lerobot_torl.demo [--quick] [--from-scratch] [--out demo_output]
 
-Stages, each a real CLI of this project or of LeRobot (the report prints every command verbatim):
-scripted demonstrations (``torl-sim record``) -> merged dataset (``lerobot-edit-dataset``), validated and
-plotted (``torl-dataset``) -> the small ``torl_reference`` (fusion=torl) and the pi0.5-style baseline
-(fusion=none) (``lerobot-train``) -> token encoder (``torl-token-encoder``) -> stage estimator
-(``torl-stage``) -> online refinement of the latch stage with the scripted supervisor (``torl-online``)
--> the protocol on held-out seeds (``torl-eval protocol``) -> ``demo_output/report.md``.
-The numbers are whatever this small CPU run measures; the report states the budget.
+By default the demo starts from the trained references shipped under ``models/latchbox/`` (``<task>_torl``,
+``<task>_none``; their model cards give the recipe and the 30-trial scores). Stages, each a real CLI of this
+project or of LeRobot (the report prints every command verbatim): scripted demonstrations (``torl-sim
+record``) -> merged dataset (``lerobot-edit-dataset``), validated and plotted (``torl-dataset``) -> token
+encoder (``torl-token-encoder``) -> stage estimator (``torl-stage``) -> online refinement of the latch stage
+from the latch reference with the scripted supervisor (``torl-online``) -> the deployable ``torl`` policy
+(``torl-deploy``) -> the protocol on held-out seeds (``torl-eval protocol``) -> ``demo_output/report.md``.
+
+``--from-scratch`` first trains every reference with the shipped recipe (per subtask ``RECIPE_EPISODES``
+demonstrations of the teleoperation-like expert, ``lerobot-train`` fusion=torl and fusion=none for
+``recipe_steps``, the execution settings of the shipped checkpoints) and runs the rest from those; on the
+2-core CPU box that is hours, not minutes (docs/reference.md, "Learnability ladder"). The numbers are whatever
+the run measures; the report states the budget and the wall time of every stage.
 """
 
 from __future__ import annotations
@@ -25,14 +31,33 @@ from pathlib import Path
 from lerobot_torl.demo_runner import Pipeline, python_cli
 
 SUBTASKS = ("coffee_cup", "latch", "egg")
+FUSIONS = ("torl", "none")
+# The shipped references: models/latchbox/<MODEL_TASK_NAMES[task]>_<fusion> (a repository folder, not package data).
+MODELS_ROOT = Path(__file__).resolve().parents[1] / "models" / "latchbox"
+MODEL_TASK_NAMES = {"coffee_cup": "cup", "latch": "latch", "egg": "egg"}
+# How the shipped references were trained and are run (their model cards): the teleoperation-like expert's
+# demonstrations from seed RECIPE_SEED at RECIPE_IMAGE_SIZE; scored executing whole chunks (n_action_steps =
+# chunk) with the settings below written into config.json by scripts/ship_model.py.
+RECIPE_SEED = 2000
+RECIPE_IMAGE_SIZE = (48, 64)
+RECIPE_EXECUTION = {
+    "torl": ("inference_noise_scale=0.0", "contact_n_action_steps=5"),
+    "none": ("inference_noise_scale=0.0",),  # touch-blind: no contact re-planning
+}
+
+
+def shipped_reference(task: str, fusion: str) -> Path | None:
+    """The shipped reference of one subtask, or None where none is shipped."""
+    path = MODELS_ROOT / f"{MODEL_TASK_NAMES[task]}_{fusion}"
+    return path if (path / "config.json").is_file() else None
 
 
 @dataclass(frozen=True)
 class Preset:
     name: str
-    episodes_per_task: int  # scripted demonstrations per subtask
-    image_size: tuple[int, int]  # camera H, W in the sim (the policy resizes to its own resolution)
-    train_steps: int
+    episodes_per_task: int  # scripted demonstrations per subtask for the dataset tools and the estimator
+    recipe_episodes: int  # demonstrations per subtask a reference is trained on (--from-scratch)
+    recipe_steps: int  # lerobot-train steps per reference (--from-scratch)
     batch_size: int
     token_encoder_steps: int
     stage_epochs: int
@@ -42,20 +67,20 @@ class Preset:
     online_variants: tuple[str, ...]
     trials: int  # protocol trials per task and method (the paper uses 30)
     policy_chunk: int = 50  # H
-    policy_n_action_steps: int = 10  # K, receding horizon
+    policy_n_action_steps: int = 10  # K during training (lerobot-train logs and checkpoints); RECIPE_EXECUTION scores
     # How torl-online routes the refiner: the stage estimator + gate (as deployed), or the twin's stage label
     # where the preset's estimator is too briefly trained to be confident (quick: 2 epochs; pipeline check only).
     online_routing: str = "estimator"
 
 
 PRESETS = {
-    # Sized for 35-60 minutes on the 2-core CPU box (61 min in the committed run, beside the test suite):
-    # lerobot-train's data loading (MP4 cameras, one worker) hides behind the model step (docs/reference.md,
-    # "Training speed"), the learner runs ~11 updates/s, the sim with three cameras ~30 ms per step.
-    "default": Preset("default", episodes_per_task=12, image_size=(48, 64), train_steps=1200, batch_size=8,
+    # Sized for <= 45 minutes on the 2-core CPU box from the shipped references: the learner runs ~11
+    # updates/s, the sim with three cameras ~30 ms per step; --from-scratch adds the ladder's training runs
+    # (~40 min per 8000-step reference, docs/reference.md).
+    "default": Preset("default", episodes_per_task=12, recipe_episodes=60, recipe_steps=8000, batch_size=8,
                       token_encoder_steps=300, stage_epochs=30, online_warmup_chunks=100, online_warmup_updates=600,
                       online_total_chunks=300, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
-    "quick": Preset("quick", episodes_per_task=1, image_size=(32, 40), train_steps=6, batch_size=2,
+    "quick": Preset("quick", episodes_per_task=1, recipe_episodes=1, recipe_steps=6, batch_size=2,
                     token_encoder_steps=4, stage_epochs=2, online_warmup_chunks=4, online_warmup_updates=8,
                     online_total_chunks=8, online_variants=("torl",), trials=1, policy_chunk=20,
                     online_routing="ground_truth"),
@@ -64,19 +89,20 @@ PRESETS = {
 METHOD_NAMES = {"none": "pi0.5 (fusion=none)", "torl": "TORL-VLA w/o RL (fusion=torl)", "refined": "TORL-VLA (latch refined)"}
 
 
-def build_pipeline(preset: Preset, out: Path) -> Pipeline:
+def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pipeline:
     data, train, evals = out / "data", out / "train", out / "eval"
-    h, w = preset.image_size
+    h, w = RECIPE_IMAGE_SIZE
     # OMP_WAIT_POLICY: with OpenMP's default spin-wait a 2-thread torch process sharing the 2 cores with
     # anything else busy runs ~15x slower (lerobot-train measured 3.4 s per step instead of 0.07).
     pipeline = Pipeline(out, env={"HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "WANDB_MODE": "disabled",
                                   "HF_LEROBOT_HOME": str(out / "lerobot_home"), "TOKENIZERS_PARALLELISM": "false",
                                   "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE")})
-    record = [python_cli("torl-sim", "record", "--task", task, "--episodes", preset.episodes_per_task,
+    episodes = preset.recipe_episodes if from_scratch else preset.episodes_per_task
+    record = [python_cli("torl-sim", "record", "--task", task, "--episodes", episodes,
                          "--out", data / task, "--image-size", h, w,
-                         "--seed", 1000 * i, "--repo-id", f"local/demo_{task}", "--overwrite")
-              for i, task in enumerate(SUBTASKS)]
-    pipeline.add("record scripted demonstrations", record, estimate_s=60 + 9 * preset.episodes_per_task * 3)
+                         "--seed", RECIPE_SEED, "--repo-id", f"local/demo_{task}", "--overwrite")
+              for task in SUBTASKS]
+    pipeline.add("record scripted demonstrations", record, estimate_s=60 + 7 * episodes * 3)
     merged = data / "demos"
     pipeline.add("merge, validate and plot the dataset", [
         python_cli("lerobot-edit-dataset", "--new_repo_id", "local/demo_demos", "--new_root", merged,
@@ -85,20 +111,34 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
                    "--operation.roots", "[" + ",".join(str(data / t) for t in SUBTASKS) + "]"),
         python_cli("torl-dataset", "validate", merged),
         python_cli("torl-dataset", "info", merged, "--json"),
-        python_cli("torl-dataset", "plot", merged, "--episode", preset.episodes_per_task, "--out", out / "plots" / "latch_demo_wrench.png"),
+        python_cli("torl-dataset", "plot", merged, "--episode", episodes, "--out", out / "plots" / "latch_demo_wrench.png"),
     ], estimate_s=30)
-    for fusion in ("torl", "none"):
-        pipeline.add(f"train reference fusion={fusion}", [python_cli(
-            "lerobot-train", "--policy.type=torl_reference", "--policy.backbone=small", "--policy.tokenizer=torl_offline",
-            f"--policy.fusion={fusion}", "--policy.device=cpu", "--policy.push_to_hub=false",
-            f"--policy.chunk_size={preset.policy_chunk}", f"--policy.n_action_steps={preset.policy_n_action_steps}",
-            "--policy.image_resolution=[32,32]", "--policy.num_inference_steps=5",
-            "--dataset.repo_id=local/demo_demos", f"--dataset.root={merged}", f"--output_dir={train / fusion}",
-            f"--steps={preset.train_steps}", f"--batch_size={preset.batch_size}", f"--save_freq={preset.train_steps}",
-            f"--log_freq={max(1, preset.train_steps // 20)}", "--num_workers=1", "--wandb.enable=false", "--seed=0",
-        )], estimate_s=30 + preset.train_steps / 3.0)
-    reference = train / "torl" / "checkpoints" / "last" / "pretrained_model"
-    baseline = train / "none" / "checkpoints" / "last" / "pretrained_model"
+    references = {fusion: {task: shipped_reference(task, fusion) for task in SUBTASKS} for fusion in FUSIONS}
+    if from_scratch:
+        references = {fusion: {task: out / "references" / f"{MODEL_TASK_NAMES[task]}_{fusion}" for task in SUBTASKS}
+                      for fusion in FUSIONS}
+        for task in SUBTASKS:
+            for fusion in FUSIONS:
+                run_dir = train / f"{MODEL_TASK_NAMES[task]}_{fusion}"
+                pipeline.add(f"train {task} reference fusion={fusion}", [python_cli(
+                    "lerobot-train", "--policy.type=torl_reference", "--policy.backbone=small",
+                    "--policy.tokenizer=torl_offline", f"--policy.fusion={fusion}", "--policy.device=cpu",
+                    "--policy.push_to_hub=false", f"--policy.chunk_size={preset.policy_chunk}",
+                    f"--policy.n_action_steps={preset.policy_n_action_steps}", "--policy.image_resolution=[32,32]",
+                    "--policy.num_inference_steps=5", f"--dataset.repo_id=local/demo_{task}",
+                    f"--dataset.root={data / task}", f"--output_dir={run_dir}", f"--steps={preset.recipe_steps}",
+                    f"--batch_size={preset.batch_size}", f"--save_freq={min(1000, preset.recipe_steps)}",
+                    f"--log_freq={max(1, min(100, preset.recipe_steps // 20))}", "--num_workers=1",
+                    "--wandb.enable=false", "--seed=0",
+                ), [sys.executable, str(MODELS_ROOT.parents[1] / "scripts" / "ship_model.py"),
+                    f"--policy.path={run_dir / 'checkpoints' / 'last' / 'pretrained_model'}",
+                    f"--output_dir={references[fusion][task]}", "--set", f"n_action_steps={preset.policy_chunk}",
+                    *[a for setting in RECIPE_EXECUTION[fusion] for a in ("--set", setting)]]],
+                    estimate_s=30 + preset.recipe_steps / 3.3)
+    reference, baseline = references["torl"]["latch"], references["none"]["latch"]
+    if reference is None or baseline is None:
+        raise SystemExit(f"the demo starts from models/latchbox/latch_torl and latch_none ({MODELS_ROOT}), which this "
+                         "checkout lacks; run from a clone of the repository, or pass --from-scratch")
     pipeline.add("train token encoder (z_vla)", [python_cli(
         "torl-token-encoder", "train", "--policy-path", reference, "--dataset-root", merged,
         "--dataset-repo-id", "local/demo_demos", "--output-dir", out / "token_encoder",
@@ -128,21 +168,24 @@ def build_pipeline(preset: Preset, out: Path) -> Pipeline:
         "--estimator", out / "stage_estimator", "--refiner", f"latch_lock={online_runs[preset.online_variants[0]]}",
         "--out", deployed)], estimate_s=10)
     protocol = []
-    for method, path, tasks in (("none", baseline, SUBTASKS), ("torl", reference, SUBTASKS), ("refined", deployed, ("latch",))):
-        protocol.append(python_cli(
-            "torl-eval", "protocol", f"--policy.path={path}", "--env.type=torl_latchbox", "--tasks", *tasks,
-            "--trials", preset.trials, "--image-size", h, w, "--method", METHOD_NAMES[method], "--out", evals))
-    pipeline.add("protocol on held-out seeds", protocol, estimate_s=preset.trials * 7 * 8)
+    for method, paths in (("none", references["none"]), ("torl", references["torl"]), ("refined", {"latch": deployed})):
+        for task, path in paths.items():
+            if path is not None:
+                protocol.append(python_cli(
+                    "torl-eval", "protocol", f"--policy.path={path}", "--env.type=torl_latchbox", "--tasks", task,
+                    "--trials", preset.trials, "--image-size", h, w, "--method", METHOD_NAMES[method],
+                    "--out", evals / task))
+    pipeline.add("protocol on held-out seeds", protocol, estimate_s=preset.trials * 6 * len(protocol))
     calls = ["--warmup", 5, "--calls", 30] if preset.name != "quick" else ["--warmup", 1, "--calls", 3]
     pipeline.add("latency (Table 10)", [python_cli(
         "torl-eval", "latency", f"--base.path={baseline}", f"--policy.path={deployed}", "--image-size", h, w, *calls,
         "--out", out / "latency.md")], estimate_s=60)
     pipeline.add("diagnostic plots (Figs. 9, 11, 13)", [python_cli(
         "torl-eval", "plots", f"--policy.path={reference}", f"--dataset.root={merged}",
-        "--estimator", out / "stage_estimator", "--token-encoder", out / "token_encoder", "--episode", preset.episodes_per_task,
+        "--estimator", out / "stage_estimator", "--token-encoder", out / "token_encoder", "--episode", episodes,
         "--out", out / "plots")], estimate_s=30)
     pipeline.add("report", [[sys.executable, "-m", "lerobot_torl.demo", "report", "--out", str(out),
-                             "--preset", preset.name]], estimate_s=20)
+                             "--preset", preset.name, *(["--from-scratch"] if from_scratch else [])]], estimate_s=20)
     return pipeline
 
 
@@ -200,7 +243,21 @@ def _online_summary(variant: str, run_dir: Path) -> str | None:
             f"{pair('intervention_free', '{:.0%}', True)} |")
 
 
-def write_report(out: Path, preset: Preset) -> Path:
+def _references_paragraph(preset: Preset, from_scratch: bool) -> str:
+    if from_scratch:
+        return (f"Every reference was trained here from scratch with the shipped recipe: {preset.recipe_episodes} "
+                f"scripted demonstrations per subtask (teleoperation-like expert), {preset.recipe_steps} "
+                f"`lerobot-train` steps at batch {preset.batch_size} per subtask and fusion.")
+    shipped = [p.name for fusion in FUSIONS for task in SUBTASKS if (p := shipped_reference(task, fusion))]
+    return ("Starts from the references shipped under `models/latchbox/` (" + ", ".join(f"`{n}`" for n in shipped) +
+            "; trained with `lerobot-train`, their model cards give the recipe and 30-trial held-out scores). "
+            f"This run records {preset.episodes_per_task} scripted demonstrations per subtask for the dataset tools "
+            "and the stage estimator; a subtask without a shipped reference shows — in its column. "
+            "`--from-scratch` trains every reference first.")
+
+
+def write_report(out: Path, preset: Preset, from_scratch: bool = False) -> Path:
+    from lerobot_torl.data.io import atomic_write_text
     from lerobot_torl.demo_runner import commands_markdown, fmt_duration
     from lerobot_torl.eval.protocol import (
         PAPER_ONLINE_ABLATIONS,
@@ -212,9 +269,9 @@ def write_report(out: Path, preset: Preset) -> Path:
 
     state = _load_json(out / "pipeline.json") or []
     runs = {}
-    for path in sorted((out / "eval").glob("*.json")):
+    for path in sorted((out / "eval").rglob("*.json")):  # eval/<task>/<method>.json: one subtask per file
         run = json.loads(path.read_text())
-        runs[run["method"]] = run
+        runs.setdefault(run["method"], {**run, "tasks": {}})["tasks"].update(run["tasks"])
     ordered = [runs[m] for m in METHOD_NAMES.values() if m in runs]
     plots = sorted(p.relative_to(out) for p in out.rglob("*.png"))
     lines = [
@@ -222,9 +279,10 @@ def write_report(out: Path, preset: Preset) -> Path:
         "",
         f"Preset **{preset.name}** on this machine's CPU; generated {time.strftime('%Y-%m-%d %H:%M:%S %Z')}.",
         "This is a **small CPU run**: a small backbone of the pi0.5 architecture, "
-        f"{preset.episodes_per_task} scripted demonstrations per subtask, {preset.train_steps} training steps, "
         f"{preset.online_total_chunks} online chunks, {preset.trials} protocol trials per task (the paper: 30). "
         "The numbers are whatever this run measured; they are not the paper's real-robot results.",
+        "",
+        _references_paragraph(preset, from_scratch),
         "",
         "## Budget: wall time per stage",
         "",
@@ -278,11 +336,7 @@ def write_report(out: Path, preset: Preset) -> Path:
     if plots:
         lines += ["## Plots", ""] + [f"![{p.stem}]({p.as_posix()})" for p in plots] + [""]
     lines += ["## Exact commands", "", commands_markdown(state)]
-    path = out / "report.md"
-    tmp = path.with_name(".report.md.tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(path)
-    return path
+    return atomic_write_text(out / "report.md", "\n".join(lines))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -293,17 +347,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None, help="default: 'quick' with --quick, else 'default'")
     parser.add_argument("--out", type=Path, default=Path("demo_output"))
     parser.add_argument("--keep", action="store_true", help="do not clear --out before running")
+    parser.add_argument("--from-scratch", action="store_true",
+                        help="train every reference with the shipped recipe first instead of starting from "
+                             "models/latchbox (default preset: six 8000-step trainings, hours on a 2-core CPU)")
     args = parser.parse_args(argv)
     preset = PRESETS[args.preset or ("quick" if args.quick else "default")]
     out = args.out.resolve()
     if args.command == "report":
-        print(f"wrote {write_report(out, preset)}")
+        print(f"wrote {write_report(out, preset, args.from_scratch)}")
         return 0
     if out.exists() and not args.keep:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "preset.json").write_text(json.dumps(asdict(preset), indent=2))
-    pipeline = build_pipeline(preset, out)
+    pipeline = build_pipeline(preset, out, from_scratch=args.from_scratch)
     print(f"TORL-VLA demo, preset {preset.name}: {len(pipeline.stages)} stages, output in {out}")
     ok = pipeline.run()
     print(f"report: {out / 'report.md'}" if ok else "demo stopped; see the stage log above")

@@ -16,6 +16,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_torl.data.io import atomic_write_text
+
 
 @dataclass
 class Stage:
@@ -80,10 +82,7 @@ class Pipeline:
         """Stage names, commands, status and wall times as ``<out>/pipeline.json`` (read by the report)."""
         state = [{"name": s.name, "commands": s.commands, "status": s.status, "wall_s": s.wall_s,
                   "log": str(s.log) if s.log else None} for s in self.stages]
-        path = self.out_dir / "pipeline.json"
-        tmp = path.with_name(".pipeline.json.tmp")
-        tmp.write_text(json.dumps(state, indent=2))
-        tmp.replace(path)
+        atomic_write_text(self.out_dir / "pipeline.json", json.dumps(state, indent=2))
 
 
 def python_cli(module_or_script: str, *args) -> list[str]:

@@ -9,10 +9,12 @@ def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
     """Write ``fig`` to ``path`` (PNG) atomically and close it; parent folders are created."""
     import matplotlib.pyplot as plt
 
+    from lerobot_torl.data.io import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        plt.close(fig)
     return path

@@ -18,6 +18,10 @@ RUNS = {  # label -> the run's log: lerobot-train's "step:... action_loss:..." l
     "R1 latch torl (100 clean demos)": "train_log_r1c_latch.txt",
     "R1 cup torl (60 clean demos)": "train_log_r1c_cup.txt",
     "R1 egg torl (60 clean demos)": "train_log_r1c_egg.txt",
+    "R1 cup torl (60 imperfect demos, 8000 steps)": "train_log_r1_cup_8k.txt",
+    "R1 egg torl (60 imperfect demos, 8000 steps)": "train_log_r1_egg_8k.txt",
+    "R0 cup torl (16 nominal demos)": "train_log_r0_cup.txt",
+    "R0 egg torl (16 nominal demos)": "train_log_r0_egg.txt",
 }
 STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
 LOG_FREQ = 100  # every run logged with --log_freq=100; LeRobot rounds the printed step (1.1K -> "1K")
@@ -36,6 +40,7 @@ def main(folder: str) -> Path:
 
     root = Path(folder)
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.set_prop_cycle(color=plt.cm.tab20.colors)  # more runs than the default cycle's ten colours
     for label, name in RUNS.items():
         if (root / name).is_file():
             ax.plot(*read_curve(root / name), label=label)

@@ -103,6 +103,34 @@ def remove_stale_staging(out_dir: str | Path) -> list[Path]:
 
 
 @contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary sibling of the file ``path`` to write; on clean exit it is synced and renamed onto
+    ``path`` in one step, on error removed, so a reader never sees a half-written file. The temporary name
+    keeps ``path``'s suffix (writers such as matplotlib pick the format from it). Directories: ``staged_output``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with tmp.open("rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """``path.write_text(text)`` through ``atomic_path``."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+@contextmanager
 def staged_output(out_dir: str | Path, overwrite: bool = False) -> Iterator[Path]:
     """Yield a fresh directory path to build into; on clean exit it becomes ``out_dir``.
 

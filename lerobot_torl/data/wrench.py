@@ -1,4 +1,4 @@
-"""Wrench windows of method §2: the current-centred history and the future residual targets.
+"""Wrench windows (paper App. A.2; docs/dataset.md): the current-centred history and the future residual targets.
 
 One implementation serves training and deployment. ``sample_series`` reads a (fractional) position of
 one episode's wrench series, clamping at the episode's edges and flagging those samples as padding;

@@ -1,4 +1,4 @@
-"""The paper's evaluation protocol (method §6) in the sim twin.
+"""The paper's evaluation protocol (paper App. A.1, docs/sim.md) in the sim twin.
 
 N autonomous trials per task (default 30) on fixed seeds drawn from the held-out scoring split that
 training never sees (``configs/eval_protocol.yaml``); no interventions or updates while scoring; a
@@ -23,7 +23,7 @@ from lerobot_torl.data import schema
 TASKS = ("coffee_cup", "latch", "egg", "full_task")
 TASK_TITLES = {"coffee_cup": "Cup", "latch": "Latch", "egg": "Egg", "full_task": "Full task"}
 
-# The paper's real-robot results (successes out of 30, method §8): a different setting, shown for reference.
+# The paper's real-robot results (successes out of 30, its main results table): a different setting, shown for reference.
 PAPER_MAIN_TABLE = {
     "pi0.5": (18, 15, 20, 12, 199.65, 7),
     "TA-VLA": (19, 17, 20, 12, 204.45, 5),
@@ -173,12 +173,9 @@ def results_to_json(method: str, results: dict[str, TaskResult], split: ScoringS
 
 
 def write_json(payload: dict, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(payload, indent=2))
-    tmp.replace(path)
-    return path
+    from lerobot_torl.data.io import atomic_write_text
+
+    return atomic_write_text(path, json.dumps(payload, indent=2))
 
 
 def _cell(task_entry: dict | None) -> str:

@@ -44,7 +44,7 @@ def label_chunks(
     chunk to hand over to.
 
     A failure is a terminal chunk whose terminal step has no reward: the reward is the sparse success
-    indicator (method §4, "Reward"), so success and failure are told apart without another record.
+    indicator (paper App. A.3; docs/online.md), so success and failure are told apart without another record.
     """
     step_is_human = np.asarray(step_is_human, dtype=np.float32)
     if step_is_human.ndim != 2:

@@ -1,4 +1,4 @@
-"""The actor context c_t (method §4) and its normalisation.
+"""The actor context c_t (paper App. A.3, docs/online.md) and its normalisation.
 
 ``ReferenceQuery`` is the whole interface to the frozen reference policy: whatever produces one per
 K-step query (the TORL reference policy, a scripted reference in the sim, a test) can drive Stage II.

@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from pathlib import Path
 
 from lerobot_torl.rl import diagnostics
 from lerobot_torl.rl.learner import Learner, load_actor
@@ -70,11 +69,9 @@ def main(argv: list[str] | None = None) -> dict:
         report["table9_episodes"]["all"] = diagnostics.episode_log_statistics(log)
         _print_table("Table 9: online episodes (episodes.csv, whole episodes)", [(f"{w} {k}", v) for w, d in report["table9_episodes"].items() for k, v in d.items()])
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(json.dumps(report, indent=1))
-        tmp.replace(out)
+        from lerobot_torl.data.io import atomic_write_text
+
+        atomic_write_text(args.out, json.dumps(report, indent=1))
     return report
 
 

@@ -1,4 +1,4 @@
-"""Stage estimator (method §4): a chunk-level classifier that reuses the reference query's features.
+"""Stage estimator (paper App. A.3, docs/online.md): a chunk-level classifier that reuses the reference query's features.
 
 Stream projectors (proprioception, z_vla, wrench context = w_t + centred history) -> sum + position
 embedding per chunk -> temporal transformer over the last ``window`` chunks -> stage head on the newest

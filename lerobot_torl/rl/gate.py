@@ -1,4 +1,4 @@
-"""The route gate in front of the refiners (method §4), pure Python.
+"""The route gate in front of the refiners (paper App. A.3, docs/online.md), pure Python.
 
 A predicted route is accepted only when its confidence exceeds the threshold AND the same mapped route
 was predicted (confidently) for ``consecutive`` chunks in a row; otherwise the previous stable route is

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import json
 import logging
 import threading
 import time
@@ -463,12 +462,12 @@ def _csv_header(path: Path) -> list[str]:
 
 
 def _write_episode_log(path: Path, stats: list[EpisodeStats]) -> None:
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as fh:
+    from lerobot_torl.data.io import atomic_path
+
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS)
         writer.writeheader()
         writer.writerows(asdict(s) for s in stats)
-    tmp.replace(path)
 
 
 def read_episode_log(run_dir: str | Path) -> list[EpisodeStats]:

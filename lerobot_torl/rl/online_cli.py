@@ -36,6 +36,7 @@ from lerobot.robots import RobotConfig  # noqa: E402
 from lerobot.teleoperators import TeleoperatorConfig  # noqa: E402
 
 from lerobot_torl.config_errors import ConfigError, check_choice, check_dir, check_dir_or_repo, check_range, parse_or_exit  # noqa: E402
+from lerobot_torl.data.io import atomic_write_text  # noqa: E402
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS  # noqa: E402
 from lerobot_torl.rl.config import REFINED_STAGES, VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config  # noqa: E402
 
@@ -244,9 +245,7 @@ def run(cfg: TorlOnlineConfig) -> dict:
             summary["refiner_eval"] = runner.evaluate(cfg.eval_episodes, use_actor=True)
         plot_learning_curve(runner.stats, out / "learning_curve.png", title=f"{cfg.stage} / {cfg.variant}")
         name = "eval.json" if cfg.eval_only else "summary.json"
-        tmp = out / f".{name}.tmp"
-        tmp.write_text(json.dumps(summary, indent=1))
-        tmp.replace(out / name)
+        atomic_write_text(out / name, json.dumps(summary, indent=1))
     finally:
         env.close()
     print(json.dumps(summary))

@@ -1,4 +1,4 @@
-"""Replay of executed K-step chunks (method §4 "Replay entries"), persisted as safetensors shards.
+"""Replay of executed K-step chunks (paper App. A.3; docs/online.md), persisted as safetensors shards.
 
 Each row is one executed chunk: the context c_t (z_vla, q_t, w_t, wrench history, A_ref, W_ref), the
 executed chunk A_data, the policy's proposal A_policy, per-step rewards / terminal flags / control-source
@@ -13,8 +13,6 @@ leaves the previous manifest and every shard it lists intact.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from safetensors.numpy import load_file, save_file
 
+from lerobot_torl.data.io import atomic_path, atomic_write_text
 from lerobot_torl.rl.chunks import ChunkLabels, label_chunks
 from lerobot_torl.rl.config import ContextDims
 from lerobot_torl.rl.context import CONTEXT_FIELDS, ReferenceQuery, context_shapes
@@ -249,7 +248,8 @@ class ChunkReplay:
             if end > start:
                 name = f"shard-{start:09d}-{end:09d}.safetensors"
                 tensors = {key: np.ascontiguousarray(arr[start:end]) for key, arr in self._data.items()}
-                _atomic_write(directory / name, lambda tmp: save_file(tensors, str(tmp)))
+                with atomic_path(directory / name) as tmp:
+                    save_file(tensors, str(tmp))
                 self._shards.append({"file": name, "start": start, "end": end})
                 self._saved = end
             manifest = {
@@ -261,7 +261,7 @@ class ChunkReplay:
                 "open_episodes": sorted(self._open_episodes),
                 "shards": list(self._shards),
             }
-            _atomic_write(directory / MANIFEST, lambda tmp: Path(tmp).write_text(json.dumps(manifest, indent=1)))
+            atomic_write_text(directory / MANIFEST, json.dumps(manifest, indent=1))
         return directory
 
     @classmethod
@@ -306,16 +306,3 @@ class ChunkReplay:
         for episode in replay._episode_rows:
             replay._relabel(episode)
         return replay
-
-
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

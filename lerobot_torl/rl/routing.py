@@ -3,7 +3,7 @@
 The same router the deployable ``torl`` policy builds (``OnlineStageRouter`` over a ``RouteGate`` whose
 map sends ``stage`` to its refiner and every other label to base) runs on each reference query's
 features, so collection and ``torl-online``'s scored trials route exactly as ``lerobot-eval`` of the
-deployed policy does (method §4, "Routing during Stage II"). Shared by the sim twin and the robot.
+deployed policy does (paper App. A.3; docs/online.md). Shared by the sim twin and the robot.
 """
 
 from __future__ import annotations

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_torl.rl.config import ContextDims, EstimatorConfig, load_stage2_config
+from lerobot_torl.data.io import atomic_path
+from lerobot_torl.rl.config import ContextDims, load_stage2_config
 
 
 
@@ -100,9 +101,8 @@ def save_features(samples, path: str | Path) -> Path:
                "stage": samples.stage.astype(np.int64), "episode": samples.episode.astype(np.int64)}
     if samples.z_vla is not None:
         tensors["z_vla"] = samples.z_vla
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp))
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp))
     return path
 
 

@@ -164,3 +164,22 @@ def test_a_killed_writer_leaves_staging_that_the_next_write_removes_and_reports(
     assert sorted(p.name for p in tmp_path.iterdir()) == [".ds.tmp-live", "ds"]
     said = " ".join(r.getMessage() for r in caplog.records)
     assert str(killed[0]) in said and "interrupted earlier write" in said and "0.1 MB" in said
+
+
+def test_atomic_path_replaces_a_file_in_one_step_and_leaves_it_untouched_on_error(tmp_path):
+    from lerobot_torl.data.io import atomic_path, atomic_write_text
+
+    target = tmp_path / "sub" / "report.json"
+    atomic_write_text(target, "first")
+    assert target.read_text() == "first"
+    with pytest.raises(RuntimeError, match="writer died"):
+        with atomic_path(target) as tmp:
+            assert tmp.parent == target.parent and tmp.name.endswith(".tmp.json")  # a writer may pick the format by suffix
+            tmp.write_text("half")
+            raise RuntimeError("writer died")
+    assert target.read_text() == "first"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["report.json"]
+    with atomic_path(target) as tmp:
+        tmp.write_text("second")
+        assert target.read_text() == "first"  # readers see the old file until the rename
+    assert target.read_text() == "second"

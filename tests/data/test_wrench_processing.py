@@ -1,4 +1,4 @@
-"""Wrench windows (method §2) computed by the registered processor step, checked against hand computation."""
+"""Wrench windows (paper App. A.2, docs/dataset.md) computed by the registered processor step, checked against hand computation."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""The README's main job on its --quick preset: the whole pipeline (record, train x2, token encoder, stage
-estimator, online refinement, deployable policy, protocol, report) through the real CLIs."""
+"""The README's main job on its --quick preset: the whole pipeline from the shipped references (record, token
+encoder, stage estimator, online refinement, deployable policy, protocol, report) through the real CLIs; and
+what --from-scratch adds (the shipped recipe's training runs) without running them."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from lerobot_torl.demo import MODELS_ROOT, PRESETS, SUBTASKS, build_pipeline, shipped_reference
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -27,16 +30,39 @@ def test_quick_demo_runs_every_stage_and_writes_a_report_with_tables(tmp_path):
     state = json.loads((out / "pipeline.json").read_text())
     assert [s["status"] for s in state[:-1]] == ["ok"] * (len(state) - 1)
     report = (out / "report.md").read_text()
-    # our rows of the main table have a success count for every scored subtask
-    for method in ("pi0.5 (fusion=none)", "TORL-VLA w/o RL (fusion=torl)"):
-        assert re.search(rf"\| {re.escape(method)} \| \d+/1 \| \d+/1 \| \d+/1 \|", report), method
+    # our rows of the main table: a success count for every subtask with a shipped reference, — elsewhere
+    for method, fusion in (("pi0.5 (fusion=none)", "none"), ("TORL-VLA w/o RL (fusion=torl)", "torl")):
+        cells = [r"\d+/1" if shipped_reference(task, fusion) else "—" for task in SUBTASKS]
+        assert re.search(rf"\| {re.escape(method)} \| " + r" \| ".join(cells) + r" \|", report), method
+    assert "Starts from the references shipped under `models/latchbox/`" in report
     assert re.search(r"\| TORL-VLA \(latch refined\) \| — \| \d+/1 \| — \|", report)
     assert "| TORL-VLA | 30/30 | 29/30 | 30/30 | 28/30 | 165.45 | 21 |" in report  # the paper's rows, labelled
     assert "small CPU run" in report and "### Failures by name" in report
     assert re.search(r"\| torl \| \d+ \| \d+ \|", report), "online refinement statistics"
     assert "Confusion (rows = ground truth" in report
-    assert "lerobot-train --policy.type=torl_reference" in report  # the exact commands
+    assert f"torl-eval protocol --policy.path={MODELS_ROOT / 'latch_torl'}" in report  # the exact commands
+    assert "lerobot-train --policy.type" not in report  # nothing is trained by default
     for plot in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report):
         assert (out / plot).is_file(), plot
-    runs = sorted(p.name for p in (out / "eval").glob("*.json"))
-    assert len(runs) == 3, runs
+    runs = sorted(p.relative_to(out / "eval").as_posix() for p in (out / "eval").rglob("*.json"))
+    shipped = sum(shipped_reference(task, fusion) is not None for task in SUBTASKS for fusion in ("torl", "none"))
+    assert len(runs) == shipped + 1 and "latch/TORL-VLA_latch_refined.json" in runs, runs
+
+
+def test_from_scratch_trains_every_reference_with_the_shipped_recipe_and_runs_the_rest_from_them(tmp_path):
+    preset = PRESETS["default"]
+    stages = build_pipeline(preset, tmp_path, from_scratch=True).stages
+    commands = [" ".join(c) for stage in stages for c in stage.commands]
+    trains = [c for c in commands if "lerobot-train" in c]
+    assert len(trains) == 2 * len(SUBTASKS)
+    for c in trains:
+        assert f"--steps={preset.recipe_steps}" in c and "--policy.type=torl_reference" in c
+    record = next(s for s in stages if s.name == "record scripted demonstrations")
+    assert all(f"--episodes {preset.recipe_episodes}" in " ".join(c) for c in record.commands)
+    shipped_here = [c for c in commands if "ship_model.py" in c]
+    assert any("latch_torl" in c and "contact_n_action_steps=5" in c for c in shipped_here)
+    assert not any("latch_none" in c and "contact_n_action_steps" in c for c in shipped_here)  # touch-blind
+    # everything downstream uses the references trained here, none of the shipped ones
+    downstream = [c for c in commands if "torl-online" in c or "torl-eval protocol" in c or "torl-deploy" in c]
+    assert downstream and not any(str(MODELS_ROOT) in c for c in downstream)
+    assert any(str(tmp_path / "references" / "latch_torl") in c for c in downstream)

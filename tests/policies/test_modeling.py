@@ -1,4 +1,4 @@
-"""torl_reference on the `small` backbone: the numerical contracts of method §3."""
+"""torl_reference on the `small` backbone: the numerical contracts of paper App. A.3, docs/reference.md."""
 
 from __future__ import annotations
 

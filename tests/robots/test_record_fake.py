@@ -248,8 +248,11 @@ def test_torl_record_discards_an_attempt_with_a_stale_pad(rig, tmp_path):
 
     root = tmp_path / "stale"
     script = {
-        3: lambda robot: robot.driver.pads["right"].freeze(),  # the pad hangs...
-        5: lambda robot: robot.driver.pads["right"].freeze(False),  # ...and recovers
+        # The pad hangs for three 50 ms steps: by the third observation its newest sample is older than
+        # stale_after_s (0.1 s) whatever the machine's load. Two steps were a coin flip on a fast machine
+        # (the second observation came ~95-105 ms after the freeze).
+        3: lambda robot: robot.driver.pads["right"].freeze(),
+        6: lambda robot: robot.driver.pads["right"].freeze(False),
         14: "s",
     }
     recorder = run_scripted_recorder(rig, root, script)

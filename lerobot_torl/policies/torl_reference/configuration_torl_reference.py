@@ -67,13 +67,13 @@ class TorlReferenceConfig(PI05Config):
     small_vision_heads: int = 2
     small_patch_size: int = 8
 
-    # --- wrench modules (method §3) -------------------------------------------------------------------
+    # --- wrench modules (paper App. A.3, docs/reference.md) -------------------------------------------------
     # "torl": TORL-VLA (history token, late fusion, soft MoE, horizon projection, zero-init bypass).
     # "ta_vla": history token injected on the action-expert side + future-wrench prediction.
     # "forcevla": current wrench token, late fusion, sparse top-k MoE; no history/bypass/future wrench.
     # "none": the pi0.5 baseline, no wrench input at all.
     fusion: str = "torl"
-    # torl ablations (method §5); ignored by the other fusions, which fix them as documented.
+    # torl ablations (paper App. A.3, docs/reference.md "Variants"); ignored by the other fusions, which fix them as documented.
     use_history_token: bool = True  # False: the wrench token encodes the current wrench only
     predict_future_wrench: bool = True  # False: the joint variable is the action chunk only
     use_moe: bool = True  # False: one dense expert MLP instead of the routed mixture
@@ -143,7 +143,7 @@ class TorlReferenceConfig(PI05Config):
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
         if self.use_relative_actions:
             raise ConfigError("--policy.use_relative_actions must stay false: torl_reference converts chunks to deltas "
-                             "relative to the query state inside the policy (method §2) and outputs absolute targets")
+                             "relative to the query state inside the policy (paper App. A.2, docs/dataset.md) and outputs absolute targets")
         if self.tokenizer == "torl_offline" and self.backbone == "pi05" and self.pretrained_backbone:
             raise ConfigError(
                 "--policy.tokenizer=torl_offline cannot drive pretrained pi0.5 weights (their embedding rows are "
@@ -196,7 +196,7 @@ class TorlReferenceConfig(PI05Config):
         """Keep only what the policy consumes: cameras, ``observation.state`` and (with wrench) the wrench.
 
         ``observation.wrench`` is re-declared as an ENV feature so LeRobot's single NormalizerProcessorStep
-        normalises it MEAN_STD (the same statistics for every wrench-consuming method, method §2) while the
+        normalises it MEAN_STD (the same statistics for every wrench-consuming method, paper App. A.2, docs/dataset.md) while the
         state stays QUANTILES. Stage labels, control source, taxels and the wrench windows the preprocessor
         adds are not policy inputs.
         """

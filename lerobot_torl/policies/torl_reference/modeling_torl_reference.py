@@ -55,7 +55,7 @@ logger = logging.getLogger(__name__)
 
 @dataclass
 class ReferenceQuery:
-    """Everything one reference-model query yields (one VLA forward; Stage II reuses it, method §4).
+    """Everything one reference-model query yields (one VLA forward; Stage II reuses it, paper App. A.3, docs/online.md).
 
     Shapes: B batch, H = chunk_size, N prefix length, d_vl VLM width. ``None`` where the variant lacks it.
     """
@@ -175,7 +175,7 @@ class TorlReferencePolicy(PI05Policy):
                     "loaded from a checkpoint); build it through make_policy(cfg, ds_meta=...) or from_pretrained"
                 )
 
-    # --- delta chunks (method §2) ---------------------------------------------------------------------
+    # --- delta chunks (paper App. A.2, docs/dataset.md) -----------------------------------------------------
 
     def _state_raw(self, state: Tensor) -> Tensor:
         return state[..., :STATE_DIM] * self.state_scale + self.state_offset
@@ -303,7 +303,7 @@ class TorlReferencePolicy(PI05Policy):
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean", noise: Tensor | None = None,
                 time: Tensor | None = None) -> tuple[Tensor, dict]:
-        """L = masked mean action MSE + lambda_w * masked mean future-wrench MSE (method §3.6)."""
+        """L = masked mean action MSE + lambda_w * masked mean future-wrench MSE (paper App. A.3, docs/reference.md)."""
         x = self.joint_target(batch)
         noise = self.model.sample_noise(x.shape, x.device) if noise is None else noise
         time = self.model.sample_time(x.shape[0], x.device) if time is None else time

@@ -1,4 +1,4 @@
-"""The compact VLA token z_vla (method §3.8), RLT-style, trained after the reference model and frozen after.
+"""The compact VLA token z_vla (paper App. A.3, docs/reference.md "Interface for Stage II"), RLT-style, trained after the reference model and frozen after.
 
 A learned special token is appended to the frozen reference model's final prefix hidden states P_t; a small
 transformer encoder runs over [P_t; special] and its output at the special position, projected back to d_vl,

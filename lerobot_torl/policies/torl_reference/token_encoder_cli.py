@@ -1,4 +1,4 @@
-"""``torl-token-encoder``: train the z_vla token encoder on a frozen reference checkpoint (method §3.8).
+"""``torl-token-encoder``: train the z_vla token encoder on a frozen reference checkpoint (paper App. A.3, docs/reference.md "Interface for Stage II").
 
     torl-token-encoder train --policy-path outputs/train/ref/checkpoints/last/pretrained_model \\
         --dataset-root data/sim_demos --output-dir outputs/token_encoder --steps 2000

@@ -1,4 +1,4 @@
-"""The wrench modules of method §3 (steps 1-4), one class each, named after the paper's symbols.
+"""The wrench modules of paper App. A.3 (steps 1-4; docs/reference.md "Architecture"), one class each, named after the paper's symbols.
 
 Shapes: B batch, N prefix length, d_vl VLM width, d_ae action-expert width, H horizon, J history length.
 """
