@@ -20,6 +20,7 @@ RUNS = {  # label -> the run's log: lerobot-train's "step:... action_loss:..." l
     "R1 egg torl (60 clean demos)": "train_log_r1c_egg.txt",
     "R1 cup torl (60 imperfect demos, 8000 steps)": "train_log_r1_cup_8k.txt",
     "R1 egg torl (60 imperfect demos, 8000 steps)": "train_log_r1_egg_8k.txt",
+    "R1 latch none (60 imperfect demos, 8000 steps)": "train_log_r1_latch_none_8k.txt",
     "R0 cup torl (16 nominal demos)": "train_log_r0_cup.txt",
     "R0 egg torl (16 nominal demos)": "train_log_r0_egg.txt",
 }
