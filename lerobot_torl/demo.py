@@ -352,6 +352,10 @@ def main(argv: list[str] | None = None) -> int:
                              "models/latchbox (default preset: six 8000-step trainings, hours on a 2-core CPU)")
     args = parser.parse_args(argv)
     preset = PRESETS[args.preset or ("quick" if args.quick else "default")]
+    if args.from_scratch and preset.recipe_steps < 1000:
+        # Measured: 6-step references end every episode before the latch window, and torl-online stops on that.
+        parser.error(f"--from-scratch trains references for the preset's {preset.recipe_steps} steps, too few to reach "
+                     "the latch stage that online refinement needs; use it with the default preset")
     out = args.out.resolve()
     if args.command == "report":
         print(f"wrote {write_report(out, preset, args.from_scratch)}")

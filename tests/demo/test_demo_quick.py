@@ -66,3 +66,12 @@ def test_from_scratch_trains_every_reference_with_the_shipped_recipe_and_runs_th
     downstream = [c for c in commands if "torl-online" in c or "torl-eval protocol" in c or "torl-deploy" in c]
     assert downstream and not any(str(MODELS_ROOT) in c for c in downstream)
     assert any(str(tmp_path / "references" / "latch_torl") in c for c in downstream)
+
+
+def test_from_scratch_refuses_a_preset_too_short_to_train_a_reference(capsys):
+    from lerobot_torl.demo import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--quick", "--from-scratch", "--out", "unused"])
+    assert exit_info.value.code == 2
+    assert "--from-scratch trains references for the preset's 6 steps" in capsys.readouterr().err
