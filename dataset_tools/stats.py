@@ -8,13 +8,12 @@ would write), reads numeric parquet columns only, keeps the existing image/video
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from lerobot_torl.data.io import load_columns, read_info
+from lerobot_torl.data import schema
+from lerobot_torl.data.io import atomic_path, atomic_write_text, load_columns, read_info
 
 INDEX_COLUMNS = ("index", "episode_index", "frame_index", "timestamp", "task_index")
 
@@ -22,7 +21,7 @@ INDEX_COLUMNS = ("index", "episode_index", "frame_index", "timestamp", "task_ind
 def numeric_features(features: dict) -> dict[str, dict]:
     return {
         k: v for k, v in features.items()
-        if v.get("dtype") not in ("image", "video", "string", "language") and k not in INDEX_COLUMNS
+        if v.get("dtype") not in schema.NON_NUMERIC_DTYPES and k not in INDEX_COLUMNS
     }
 
 
@@ -43,13 +42,6 @@ def compute_stats(root: str | Path) -> tuple[dict[int, dict], dict]:
             data[key] = values.reshape(len(values), *ft["shape"]) if values.ndim > 1 else values.reshape(-1, 1)
         per_episode[int(ep)] = compute_episode_stats(data, features)
     return per_episode, aggregate_stats(list(per_episode.values()))
-
-
-def _write_json_atomically(path: Path, payload: dict) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=4)
-    os.replace(tmp, path)
 
 
 def _jsonable(stats: dict) -> dict:
@@ -75,11 +67,9 @@ def write_stats(root: str | Path, per_episode: dict[int, dict], aggregated: dict
             for stat in sorted(next(iter(per_episode.values()))[key]):
                 values = [np.asarray(per_episode[int(e)][key][stat]).reshape(-1).tolist() for e in eps]
                 table = table.append_column(f"stats/{key}/{stat}", pa.array(values))
-        fd, tmp = tempfile.mkstemp(prefix=f".{files.name}.", dir=files.parent)
-        os.close(fd)
-        pq.write_table(table, tmp)
-        os.replace(tmp, files)
-    _write_json_atomically(stats_path, existing)
+        with atomic_path(files) as tmp:
+            pq.write_table(table, tmp)
+    atomic_write_text(stats_path, json.dumps(existing, indent=4))
 
 
 def recompute_stats(root: str | Path) -> dict:

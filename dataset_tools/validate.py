@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_torl.data import schema
-from lerobot_torl.data.io import ColumnShapeError, DatasetError, load_columns, read_info
+from lerobot_torl.data.io import ColumnShapeError, DatasetError, data_files, load_columns, read_info
 
 LEROBOT_INDEX_COLUMNS = {
     "timestamp": ("float32", (1,)),
@@ -192,7 +192,7 @@ class _Checker:
     # -- data -------------------------------------------------------------------------------------------
     def check_data(self, info: dict) -> tuple[int, int]:
         features = info["features"]
-        numeric = [k for k, v in features.items() if v.get("dtype") not in ("image", "video", "string", "language")]
+        numeric = [k for k, v in features.items() if v.get("dtype") not in schema.NON_NUMERIC_DTYPES]
         numeric = [k for k in numeric if k != "index"]
 
         def unreadable(path: Path, reason: str) -> None:
@@ -263,7 +263,7 @@ class _Checker:
         keys = [k for k, v in features.items() if k.startswith(schema.IMAGE_PREFIX) and v.get("dtype") == "image"]
         if not keys:
             return
-        for path in sorted((self.root / "data").glob("**/*.parquet")):
+        for path in data_files(self.root):  # check_data read them already, so there is at least one
             try:
                 table = pq.read_table(path, columns=[*keys, "episode_index", "frame_index"])
             except Exception:  # noqa: BLE001 - an unreadable file is already reported by check_data

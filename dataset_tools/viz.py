@@ -17,7 +17,6 @@ from lerobot_torl.data import schema
 from lerobot_torl.data.io import DatasetError, read_info
 
 INSTALL_HINT = "torl-dataset viz needs rerun-sdk: pip install 'lerobot_policy_torl[viz]' (it pulls lerobot[viz])"
-CONTROL_SOURCES = ("policy", "human")
 
 
 def _require_rerun():
@@ -116,7 +115,7 @@ def visualize_episode(root: str | Path, episode: int, save: str | Path | None = 
             human = bool(float(item[schema.IS_INTERVENTION]) > 0.5)
             rr.log("control_source/human", rr.Scalars(float(human)))
             if human != previous_source:
-                rr.log("events", rr.TextLog(f"control -> {CONTROL_SOURCES[human]}"))
+                rr.log("events", rr.TextLog(f"control -> {schema.CONTROL_SOURCES[human]}"))
                 previous_source = human
     if recording is not None:
         rr.disconnect()  # flushes and closes the file before the rename

@@ -113,8 +113,9 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
         python_cli("torl-dataset", "info", merged, "--json"),
         python_cli("torl-dataset", "plot", merged, "--episode", episodes, "--out", out / "plots" / "latch_demo_wrench.png"),
     ], estimate_s=30)
-    references = {fusion: {task: shipped_reference(task, fusion) for task in SUBTASKS} for fusion in FUSIONS}
-    if from_scratch:
+    if not from_scratch:
+        references = {fusion: {task: shipped_reference(task, fusion) for task in SUBTASKS} for fusion in FUSIONS}
+    else:
         references = {fusion: {task: out / "references" / f"{MODEL_TASK_NAMES[task]}_{fusion}" for task in SUBTASKS}
                       for fusion in FUSIONS}
         for task in SUBTASKS:

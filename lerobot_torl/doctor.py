@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
-import os
 import sys
 import time
 from pathlib import Path
@@ -84,7 +83,9 @@ def _write_probe_video(path: Path) -> None:
     import av
     import numpy as np
 
-    os.environ.setdefault("SVT_LOG", "1")
+    from lerobot_torl.data.io import quiet_video_encoding
+
+    quiet_video_encoding()
     with av.open(str(path), "w") as container:
         stream = container.add_stream("libsvtav1", 20, options={"g": "2", "crf": "30", "preset": "12"})
         stream.pix_fmt, stream.width, stream.height, stream.time_base = "yuv420p", 64, 48, Fraction(1, 20)

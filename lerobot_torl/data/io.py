@@ -105,12 +105,14 @@ def remove_stale_staging(out_dir: str | Path) -> list[Path]:
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary sibling of the file ``path`` to write; on clean exit it is synced and renamed onto
-    ``path`` in one step, on error removed, so a reader never sees a half-written file. The temporary name
-    keeps ``path``'s suffix (writers such as matplotlib pick the format from it). Directories: ``staged_output``.
+    ``path`` in one step, on error removed, so a reader never sees a half-written file. The temporary name ends
+    in ``.tmp``, never in ``path``'s suffix: one a SIGKILL leaves behind must not match a reader's
+    ``*.parquet``/``*.json`` glob (a writer that picks its format by suffix is told the format instead).
+    Directories: ``staged_output``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
@@ -290,7 +292,7 @@ def declared_shapes(root: str | Path) -> dict[str, tuple[int, ...]]:
         features = read_info(root)["features"]
     except DatasetError:
         return {}
-    return {k: tuple(v.get("shape", ())) for k, v in features.items() if v.get("dtype") not in ("image", "video", "string", "language")}
+    return {k: tuple(v.get("shape", ())) for k, v in features.items() if v.get("dtype") not in schema.NON_NUMERIC_DTYPES}
 
 
 def load_columns(
@@ -417,7 +419,7 @@ def _fmt_expected(expected) -> str:
 def check_table_shapes(table, features: dict, path: str | Path) -> None:
     """Every numeric column of ``table`` that ``features`` declares has exactly the declared shape (ColumnShapeError)."""
     for name, ft in features.items():
-        if name in table.column_names and ft.get("dtype") not in ("image", "video", "string", "language"):
+        if name in table.column_names and ft.get("dtype") not in schema.NON_NUMERIC_DTYPES:
             column_to_numpy(table.column(name), name=name, path=path, expected=tuple(ft["shape"]))
 
 

@@ -27,6 +27,8 @@ WRENCH_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
 WRENCH_NAMES = tuple(f"{pad}.{axis}" for pad in PADS for axis in WRENCH_AXES)
 # Where each pad's normal force (its fz, pressing into the object) sits in a wrench row.
 PAD_NORMAL_INDICES = tuple(WRENCH_NAMES.index(f"{pad}.fz") for pad in PADS)
+# Feature dtypes that are not numeric columns of the parquet files (cameras, text).
+NON_NUMERIC_DTYPES = ("image", "video", "string", "language")
 TAXEL_SHAPE = (8, 6, 3)  # rows x cols x (fx, fy, fz) in the pad frame, N
 TAXEL_NAMES = ("row", "col", "axis")
 
@@ -62,6 +64,11 @@ def tactile_key(pad: str) -> str:
     return TACTILE_PREFIX + pad
 
 
+def valid_stage_labels(labels) -> bool:
+    """Stage label names: at least one, none repeated (a stage column's value indexes them)."""
+    return bool(labels) and len(set(labels)) == len(labels)
+
+
 @dataclass(frozen=True)
 class SchemaOptions:
     """What a dataset in the schema carries beyond its fixed columns."""
@@ -79,7 +86,7 @@ class SchemaOptions:
             raise ValueError(f"cameras {unknown} are not in the schema; expected a subset of {list(CAMERAS)}")
         if len(self.image_shape) != 3 or self.image_shape[2] != 3:
             raise ValueError(f"image_shape must be (H, W, 3), got {self.image_shape}")
-        if len(set(self.stage_labels)) != len(self.stage_labels) or not self.stage_labels:
+        if not valid_stage_labels(self.stage_labels):
             raise ValueError(f"stage_labels must be a non-empty list of unique names, got {self.stage_labels}")
 
 

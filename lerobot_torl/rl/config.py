@@ -144,7 +144,9 @@ class EstimatorConfig:
     dims: ContextDims = field(default_factory=ContextDims)
 
     def __post_init__(self) -> None:
-        if not self.stage_labels or len(set(self.stage_labels)) != len(self.stage_labels):
+        from lerobot_torl.data.schema import valid_stage_labels
+
+        if not valid_stage_labels(self.stage_labels):
             raise ConfigError(f"estimator.stage_labels must be non-empty and unique, got {list(self.stage_labels)}")
         for name in ("window", "d_model", "num_layers", "num_heads", "consecutive_chunks"):
             check_range(f"estimator.{name}", getattr(self, name), low=1)

@@ -315,9 +315,8 @@ class OnlineRunner:
         storing = stored > 0
         if storing:
             self.replay.end_episode(episode)  # it may have ended outside the window, after a segment_end
-        flags = np.concatenate(human_flags) if human_flags else np.zeros(0)
-        if storing:
             self.replay.flush()
+        flags = np.concatenate(human_flags) if human_flags else np.zeros(0)
         takeovers = count_takeovers(flags)
         stats = EpisodeStats(
             episode=episode if storing else -1,

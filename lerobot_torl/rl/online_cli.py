@@ -112,6 +112,10 @@ class LatchboxEnvConfig(OnlineEnvConfig):
         check_range("--env.image_height", self.image_height, low=16)
         check_range("--env.image_width", self.image_width, low=16)
 
+    def resolved_routing(self) -> str | None:
+        """``routing``, else estimator when ``estimator_path`` is given; None when neither says (an error)."""
+        return self.routing or ("estimator" if self.estimator_path else None)
+
     def build(self, stage: str):
         from lerobot_torl.rl.sim_adapter import build_latchbox
 
@@ -180,11 +184,11 @@ class TorlOnlineConfig:
         if self.env is not None and any(v is not None for v in (self.reference_path, self.token_encoder_path, self.estimator_path, self.stage_window)):
             raise ConfigError("--reference_path/--token_encoder_path/--estimator_path/--stage_window are robot flags; with --env "
                              "use --env.reference_path/--env.token_encoder_path")
-        if isinstance(self.env, LatchboxEnvConfig) and self.env.routing is None and self.env.estimator_path is None:
+        if isinstance(self.env, LatchboxEnvConfig) and self.env.resolved_routing() is None:
             # Checked here, not in LatchboxEnvConfig, so the config stays constructible in code; build() checks again.
-            raise ConfigError("--env.type=torl_latchbox routes the refiner by the stage estimator + route gate, as the deployed "
-                              "torl policy does: give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth "
-                              "to route by the twin's stage label (diagnosis only)")
+            from lerobot_torl.rl.routing import ROUTING_REQUIRED
+
+            raise ConfigError(ROUTING_REQUIRED)
         if self.stage_window not in (None, "episode", "keys", "estimator"):
             raise ConfigError(f"--stage_window={self.stage_window!r}; expected episode, keys or estimator")
         check_choice("--stage", self.stage, REFINED_STAGES)

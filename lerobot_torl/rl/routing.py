@@ -13,6 +13,10 @@ from typing import Any
 from lerobot_torl.rl.context import ReferenceQuery
 
 ROUTINGS = ("estimator", "ground_truth")
+# Said by torl-online's config check and by building the twin's env, whichever meets a routing-less config first.
+ROUTING_REQUIRED = ("--env.type=torl_latchbox routes the refiner by the stage estimator + route gate, as the deployed "
+                    "torl policy does: give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth "
+                    "to route by the twin's stage label (diagnosis only)")
 
 
 class EstimatorRoutedReference:

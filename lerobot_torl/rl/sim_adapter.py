@@ -261,22 +261,16 @@ def token_encoder_width(token_encoder_path: str | None, z_vla_dim: int | None = 
 
 
 def build_latchbox(cfg, stage: str):
-    """``--env.type=torl_latchbox``: (ChunkEnv, ReferenceSide, ContextDims)."""
+    """``--env.type=torl_latchbox`` (``cfg``: its LatchboxEnvConfig): (ChunkEnv, ReferenceSide, ContextDims)."""
     try:
         from lerobot_torl.envs.supervisor import SupervisorConfig
     except ImportError as exc:
         raise ImportError(f"--env.type=torl_latchbox needs the sim twin (lerobot_torl.envs with its supervisor): {exc}") from exc
-    from lerobot_torl.rl.routing import ROUTINGS, EstimatorRoutedReference, make_stage_router
+    from lerobot_torl.rl.routing import ROUTING_REQUIRED, EstimatorRoutedReference, make_stage_router
 
-    routing = cfg.routing or ("estimator" if cfg.estimator_path else None)
+    routing = cfg.resolved_routing()  # a valid choice that agrees with estimator_path (LatchboxEnvConfig checks)
     if routing is None:
-        raise ValueError("--env.type=torl_latchbox routes the refiner by the stage estimator + route gate, as the deployed torl "
-                         "policy does: give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth to route "
-                         "by the twin's stage label (diagnosis only)")
-    if routing not in ROUTINGS:
-        raise ValueError(f"--env.routing={routing!r}; expected one of {list(ROUTINGS)}")
-    if (routing == "estimator") != bool(cfg.estimator_path):
-        raise ValueError("--env.routing=estimator needs --env.estimator_path, and --env.routing=ground_truth takes none")
+        raise ValueError(ROUTING_REQUIRED)
     supervisor = SupervisorConfig(latch_precursors=cfg.supervisor_latch_precursors)
     if cfg.reference_path is None:
         dims = ContextDims(z_vla=cfg.z_vla_dim or 64)

@@ -96,7 +96,6 @@ def save_features(samples, path: str | Path) -> Path:
     from safetensors.numpy import save_file
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tensors = {"proprio": samples.proprio, "wrench": samples.wrench, "wrench_history": samples.wrench_history,
                "stage": samples.stage.astype(np.int64), "episode": samples.episode.astype(np.int64)}
     if samples.z_vla is not None:

@@ -74,7 +74,7 @@ def _record_config_class():
             check_range("--dataset.fps", self.dataset.fps, low=1)
             check_range("--dataset.episode_time_s", self.dataset.episode_time_s, low=0, low_open=True)
             check_range("--dataset.reset_time_s", self.dataset.reset_time_s, low=0)
-            if not self.stage_labels or len(set(self.stage_labels)) != len(self.stage_labels):
+            if not schema.valid_stage_labels(self.stage_labels):
                 raise ConfigError(f"--stage_labels must be a non-empty list of unique names, got {self.stage_labels}")
 
     return TorlRecordConfig

@@ -174,7 +174,8 @@ def test_atomic_path_replaces_a_file_in_one_step_and_leaves_it_untouched_on_erro
     assert target.read_text() == "first"
     with pytest.raises(RuntimeError, match="writer died"):
         with atomic_path(target) as tmp:
-            assert tmp.parent == target.parent and tmp.name.endswith(".tmp.json")  # a writer may pick the format by suffix
+            # beside the target, and never named like one: a leftover must not match a reader's *.json glob
+            assert tmp.parent == target.parent and tmp.suffix == ".tmp"
             tmp.write_text("half")
             raise RuntimeError("writer died")
     assert target.read_text() == "first"
