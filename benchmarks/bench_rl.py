@@ -17,15 +17,21 @@ import argparse
 import json
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from lerobot_torl.rl.config import ContextDims, EstimatorConfig, LearnerConfig, load_refiner_config
-from lerobot_torl.rl.estimator import StageEstimator
-from lerobot_torl.rl.learner import Learner, policy_chunk
-from lerobot_torl.rl.synthetic import synthetic_replay
+from lerobot_torl.rl.stage.estimator import StageEstimator
+from lerobot_torl.rl.refiner.learner import Learner, policy_chunk
+
+# The synthetic replay is a test fixture (tests/helpers), not part of the package; the benchmark runs from the
+# repository, whose root is not on sys.path when a script under benchmarks/ is run.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.helpers.synthetic_replay import synthetic_replay  # noqa: E402
 
 
 def _ints(text: str) -> list[int]:

@@ -22,7 +22,7 @@ INTERVENTION_SOURCES = (schema.IS_INTERVENTION, "intervention", "complementary_i
 
 def converted_features(src_features: dict, stage_labels: tuple[str, ...]) -> dict:
     cameras = []
-    for key, ft in src_features.items():
+    for key in src_features:
         if key.startswith(schema.IMAGE_PREFIX):
             camera = key.removeprefix(schema.IMAGE_PREFIX)
             if camera not in schema.CAMERAS:

@@ -90,6 +90,22 @@ def parse_or_exit(config_class: type[T], args: Sequence[str] | None = None, prog
         raise SystemExit(2) from None
 
 
+def parse_command_or_exit(config_class: type[T], commands: Sequence[str], args: Sequence[str] | None = None,
+                          prog: str = "") -> tuple[str, T]:
+    """``<prog> <command> --flag=value ...``: the first argument picks the command, the flags after it are one draccus
+    config (``parse_or_exit``). ``-h``/``--help`` alone prints the commands; a missing or unknown command is one
+    ``error:`` line and exit 2."""
+    args = list(sys.argv[1:] if args is None else args)
+    usage = f"usage: {prog} {{{','.join(commands)}}} [--flag=value ...]   ({prog} <command> --help lists the flags)"
+    if args[:1] in (["-h"], ["--help"]):
+        print(usage)
+        raise SystemExit(0)
+    if not args or args[0] not in commands:
+        print(f"{prog}: error: {usage}", file=sys.stderr)
+        raise SystemExit(2)
+    return args[0], parse_or_exit(config_class, args=args[1:], prog=f"{prog} {args[0]}")
+
+
 def root_config_error(exc: BaseException) -> ConfigError | None:
     """The ConfigError under draccus' "Could not decode the value into any of the given types" wrapper of an
     optional field (``env: X | None``), so our own CLIs print only the line that names the flag."""

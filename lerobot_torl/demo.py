@@ -93,7 +93,7 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
     data, train, evals = out / "data", out / "train", out / "eval"
     h, w = RECIPE_IMAGE_SIZE
     # OMP_WAIT_POLICY: with OpenMP's default spin-wait a 2-thread torch process sharing the 2 cores with
-    # anything else busy runs ~15x slower (lerobot-train measured 3.4 s per step instead of 0.07).
+    # anything else busy runs many times slower (docs/online.md, Speed).
     pipeline = Pipeline(out, env={"HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "WANDB_MODE": "disabled",
                                   "HF_LEROBOT_HOME": str(out / "lerobot_home"), "TOKENIZERS_PARALLELISM": "false",
                                   "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE")})
@@ -141,14 +141,15 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
         raise SystemExit(f"the demo starts from models/latchbox/latch_torl and latch_none ({MODELS_ROOT}), which this "
                          "checkout lacks; run from a clone of the repository, or pass --from-scratch")
     pipeline.add("train token encoder (z_vla)", [python_cli(
-        "torl-token-encoder", "train", "--policy-path", reference, "--dataset-root", merged,
-        "--dataset-repo-id", "local/demo_demos", "--output-dir", out / "token_encoder",
-        "--steps", preset.token_encoder_steps, "--batch-size", preset.batch_size, "--d-model", 64)],
+        "torl-token-encoder", "train", f"--policy.path={reference}", f"--dataset.root={merged}",
+        "--dataset.repo_id=local/demo_demos", f"--output_dir={out / 'token_encoder'}",
+        f"--steps={preset.token_encoder_steps}", f"--batch_size={preset.batch_size}", "--d_model=64")],
         estimate_s=20 + preset.token_encoder_steps * 0.1)
     pipeline.add("train stage estimator", [
         # z_vla stream from the reference the estimator is deployed with (one reference query per chunk)
-        python_cli("torl-stage", "train", "--dataset_root", merged, "--output", out / "stage_estimator",
-                   "--reference_path", reference, "--token_encoder_path", out / "token_encoder", "--epochs", preset.stage_epochs),
+        python_cli("torl-stage", "train", f"--dataset.root={merged}", f"--output_dir={out / 'stage_estimator'}",
+                   f"--policy.path={reference}", f"--token_encoder_path={out / 'token_encoder'}",
+                   f"--epochs={preset.stage_epochs}"),
     ], estimate_s=20 + preset.stage_epochs)
     online_runs = {}
     for variant in preset.online_variants:
@@ -165,9 +166,10 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
         )], estimate_s=60 + preset.online_total_chunks * 0.6 + preset.online_warmup_updates * 0.02)
     deployed = out / "torl_policy"
     pipeline.add("assemble the deployable torl policy", [python_cli(
-        "torl-deploy", "--reference", reference, "--token-encoder", out / "token_encoder",
-        "--estimator", out / "stage_estimator", "--refiner", f"latch_lock={online_runs[preset.online_variants[0]]}",
-        "--out", deployed)], estimate_s=10)
+        "torl-deploy", f"--reference_path={reference}", f"--token_encoder_path={out / 'token_encoder'}",
+        f"--estimator_path={out / 'stage_estimator'}",
+        "--refiners=" + json.dumps({"latch_lock": str(online_runs[preset.online_variants[0]])}),
+        f"--output_dir={deployed}")], estimate_s=10)
     protocol = []
     for method, paths in (("none", references["none"]), ("torl", references["torl"]), ("refined", {"latch": deployed})):
         for task, path in paths.items():

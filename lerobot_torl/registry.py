@@ -33,7 +33,7 @@ REGISTRATION_MODULES: tuple[tuple[str, str], ...] = (
     ("lerobot_torl.robots.fake_rig.config_fake_rig", "robot piper_pika_fake_rig + teleoperator piper_pika_teleop_fake_rig (no-hardware dry run)"),
     ("lerobot_torl.envs.configuration_latchbox", "env torl_latchbox (MuJoCo latch-box sim twin: coffee_cup, latch, egg, full_task)"),
     ("lerobot_torl.policies.scripted.configuration_scripted", "policy config torl_scripted (sim twin scripted expert, for lerobot-eval)"),
-    ("lerobot_torl.rl.deploy.configuration_torl", "policy config torl (deployable reference -> estimator -> gate -> refiner)"),
+    ("lerobot_torl.policies.torl.configuration_torl", "policy config torl (deployable reference -> estimator -> gate -> refiner)"),
 )
 
 # The modules above that import ``lerobot.policies`` (see the module docstring).

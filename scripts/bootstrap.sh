@@ -16,8 +16,10 @@ find_python() {
         fi
     done
     local pyenv_root="${PYENV_ROOT:-$HOME/.pyenv}"
-    for candidate in "$pyenv_root"/versions/3.12*/bin/python3 "$pyenv_root"/versions/3.13*/bin/python3 \
-                     /usr/bin/python3.12 /usr/bin/python3.13 /usr/local/bin/python3.12 /usr/local/bin/python3.13; do
+    # TORL_SYSTEM_PYTHONS: the fixed install paths looked at last (a test empties it to see the failure message).
+    local system_pythons="${TORL_SYSTEM_PYTHONS-/usr/bin/python3.12 /usr/bin/python3.13 /usr/local/bin/python3.12 /usr/local/bin/python3.13}"
+    # shellcheck disable=SC2086 - the list is split on spaces on purpose
+    for candidate in "$pyenv_root"/versions/3.12*/bin/python3 "$pyenv_root"/versions/3.13*/bin/python3 $system_pythons; do
         if [ -x "$candidate" ] && python_ok "$candidate"; then
             echo "$candidate"; return 0
         fi

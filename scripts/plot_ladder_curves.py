@@ -23,6 +23,8 @@ RUNS = {  # label -> the run's log: lerobot-train's "step:... action_loss:..." l
     "R1 latch none (60 imperfect demos, 8000 steps)": "train_log_r1_latch_none_8k.txt",
     "R0 cup torl (16 nominal demos)": "train_log_r0_cup.txt",
     "R0 egg torl (16 nominal demos)": "train_log_r0_egg.txt",
+    "R0 cup torl, wide backbone (16 nominal demos)": "train_log_r0w_cup.txt",
+    "R0 egg torl, wide backbone (16 nominal demos)": "train_log_r0w_egg.txt",
 }
 STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
 LOG_FREQ = 100  # every run logged with --log_freq=100; LeRobot rounds the printed step (1.1K -> "1K")

@@ -5,10 +5,8 @@
 
 What changes on the way: the execution settings given with ``--set`` are written into config.json (so a plain
 ``lerobot-eval --policy.path=...`` runs the checkpoint as scored), and train_config.json loses what only held on
-the training machine (the dataset's absolute root, the output directory), keeping the recipe; so does a
-processor step's ``dataset_root`` (saved by checkpoints from before 2026-12-16; the wrench-window step now reads
-the training dataset from LeRobot's metadata and needs none at inference). Weights and processor state files are
-copied byte for byte. The model card (README.md) is written by hand beside them.
+the training machine (the dataset's absolute root, the output directory), keeping the recipe. Weights and
+processor files are copied byte for byte. The model card (README.md) is written by hand beside them.
 """
 
 from __future__ import annotations
@@ -64,11 +62,6 @@ def ship(source: Path, target: Path, overrides: dict) -> Path:
                     node[keys[-1]] = None
             train_config["policy"] = config
             train_config_path.write_text(json.dumps(train_config, indent=4) + "\n")
-        for processor_path in staging.glob("policy_*processor.json"):
-            processor = json.loads(processor_path.read_text())
-            for step in processor.get("steps", []):
-                step.get("config", {}).pop("dataset_root", None)
-            processor_path.write_text(json.dumps(processor, indent=2) + "\n")
         card = target / "README.md"
         if card.is_file():
             shutil.copy2(card, staging / "README.md")

@@ -8,6 +8,7 @@ which is what validation, stats, plots and the wrench-window lookup need.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -236,10 +237,8 @@ class DatasetWriter:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is not None:
-            try:
+            with contextlib.suppress(Exception):  # already failing with the caller's exception
                 self.dataset.finalize()  # stops LeRobot's writer threads; the staged files are discarded
-            except Exception:  # noqa: BLE001 - already failing with the caller's exception
-                pass
             return bool(self._stage.__exit__(exc_type, exc, tb))
         try:
             if self.episodes_saved == 0:

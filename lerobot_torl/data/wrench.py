@@ -18,6 +18,7 @@ from lerobot_torl.data import schema
 
 HISTORY_LEN = 10  # J [paper]
 HISTORY_WINDOW_S = 2.0  # seconds covered by the J samples [paper]
+HISTORY_SPACING_S = HISTORY_WINDOW_S / HISTORY_LEN  # 0.2 s between two history samples
 FUTURE_HORIZON = 50  # H [paper]
 
 

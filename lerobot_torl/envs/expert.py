@@ -288,7 +288,7 @@ class ScriptedExpert:
         tcp = self._cmd_tcp()
         yield from self.move([tcp[0], tcp[1], lift_z], yaw, speed=0.08)
         hyaw = float(np.arctan2(seat[1], seat[0]))
-        for attempt in range(3):
+        for _attempt in range(3):
             cup = self._get("cup.x", "cup.y", "cup.z")
             tcp_now = self._tcp()[0]
             offset = (cup - tcp_now)[:2]  # where the cup axis sits relative to the tool, as held

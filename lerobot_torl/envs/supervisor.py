@@ -43,8 +43,7 @@ class SupervisorConfig:
     max_intervention_steps: int = 300
     # Latch precursors. Its failures (missed_latch, slip_during_flip, missed_locking_edge) are declared the step
     # the gripper shuts beside the bar or lets go of it, faster than any reaction delay; an operator reacts
-    # to what comes before. ``latch_precursors=False`` gives the supervisor of the runs made before them.
-    latch_precursors: bool = True
+    # to what comes before (docs/online.md, "Why the supervisor changed").
     bar_grasp_tolerance: float = 0.008  # m of tool offset across the bar beyond which closing misses it
     closing_opening: float = 0.018  # m; a commanded opening below this near the bar is a grasp under way
     off_bar_contact_steps: int = 3  # steps of pad contact with the tool off the bar (a fingertip on it)
@@ -94,7 +93,7 @@ class ScriptedSupervisor:
             return "action_jump"
         env = np.asarray(obs["environment_state"], float)
         tcp = self.expert.kin.forward(state[:6])[0]
-        if subtask == "latch" and cfg.latch_precursors:
+        if subtask == "latch":
             alarm = self._latch_alarm(obs, env, tcp, np.asarray(policy_action, float))
             if alarm is not None:
                 return alarm

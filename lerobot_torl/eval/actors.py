@@ -12,7 +12,10 @@ from typing import Any, Protocol
 import numpy as np
 
 
-class Actor(Protocol):
+class RolloutActor(Protocol):
+    """Anything that picks the env action in a protocol rollout (a LeRobot policy, the scripted expert); not the
+    Stage II refiner's actor network (``rl.refiner.networks.Actor``)."""
+
     name: str
 
     def reset(self) -> None: ...

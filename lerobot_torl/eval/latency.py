@@ -54,9 +54,9 @@ def measure(base_path: str | Path, torl_policy_path: str | Path, stage: str = "l
 
     from lerobot_torl.envs import gym_id
     from lerobot_torl.eval.actors import LeRobotPolicyActor
-    from lerobot_torl.rl.context import stack_queries
-    from lerobot_torl.rl.deploy.modeling_torl import TorlPolicy
-    from lerobot_torl.rl.learner import policy_chunk
+    from lerobot_torl.rl.refiner.context import stack_queries
+    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy
+    from lerobot_torl.rl.refiner.learner import policy_chunk
 
     env = gym.make(gym_id(task), image_size=image_size, disable_env_checker=True).unwrapped
     observation, _ = env.reset(seed=0)
@@ -79,7 +79,7 @@ def measure(base_path: str | Path, torl_policy_path: str | Path, stage: str = "l
     if stage not in deployed.refiners:
         raise ValueError(f"{torl_policy_path} has no refiner for {stage!r} (refiners: {sorted(deployed.refiners)})")
     if deployed.estimator is None:
-        raise ValueError(f"{torl_policy_path} has no stage estimator; assemble it with torl-deploy --estimator")
+        raise ValueError(f"{torl_policy_path} has no stage estimator; assemble it with torl-deploy --estimator_path")
     reference = deployed.reference
     history = np.repeat(raw["observation.wrench"].numpy().reshape(1, -1), deployed.dims.history, axis=0)
     router = deployed._router()

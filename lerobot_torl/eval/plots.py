@@ -106,8 +106,8 @@ def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, epi
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from lerobot_torl.rl.estimator import _tensors, load_estimator, make_windows
-    from lerobot_torl.rl.stage_cli import samples_from_dataset, samples_with_reference_tokens
+    from lerobot_torl.rl.stage.estimator import _tensors, load_estimator, make_windows
+    from lerobot_torl.rl.stage.samples import samples_from_dataset, samples_with_reference_tokens
 
     estimator = load_estimator(estimator_path)
     if estimator.cfg.use_vla_token:

@@ -62,7 +62,7 @@ def load_split(path: str | Path | None = None, trials: int | None = None) -> Sco
     text = Path(path or config_path("eval_protocol.yaml")).read_text()
     raw = yaml.safe_load(text) or {}
     scoring = raw.get("scoring", {})
-    unknown = set(scoring) - {f for f in ScoringSplit.__dataclass_fields__}
+    unknown = set(scoring) - set(ScoringSplit.__dataclass_fields__)
     if unknown:
         raise ValueError(f"{path or 'configs/eval_protocol.yaml'}: unknown scoring keys {sorted(unknown)}")
     split = ScoringSplit(**scoring)

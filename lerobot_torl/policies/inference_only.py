@@ -3,6 +3,8 @@ deployable ``torl`` combination): no temporal windows, no optimiser, processors 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,9 +61,8 @@ def make_passthrough_pre_post_processors(device: str | None):
     return preprocessor, postprocessor
 
 
-def save_inference_only_policy(policy, directory) -> "Path":
+def save_inference_only_policy(policy, directory) -> Path:
     """Write ``policy`` (config + weights) and its pass-through processors: a ``--policy.path`` directory."""
-    from pathlib import Path
 
     directory = Path(directory)
     policy.save_pretrained(directory)

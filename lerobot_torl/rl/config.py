@@ -13,12 +13,13 @@ from pathlib import Path
 import yaml
 
 from lerobot_torl.config_errors import ConfigError, check_choice, check_range
+from lerobot_torl.data.wrench import HISTORY_LEN
 
 VARIANTS = ("torl", "rlt", "no_wrench_context", "no_ic_critic")
 REFINED_STAGES = ("cup_insert", "latch_lock", "egg_grasp", "egg_place")
 
 
-@dataclass
+@dataclass(frozen=True)
 class ContextDims:
     """Shapes of one actor context c_t and one executed chunk [paper Table 5]."""
 
@@ -27,7 +28,7 @@ class ContextDims:
     chunk: int = 10  # K executed steps per query (0.5 s at 20 Hz)
     action: int = 7
     wrench: int = 12  # [left 6D, right 6D]
-    history: int = 10  # J wrench-history samples over 2.0 s
+    history: int = HISTORY_LEN  # J wrench-history samples, HISTORY_SPACING_S apart
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

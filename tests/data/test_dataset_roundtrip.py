@@ -100,10 +100,9 @@ def test_writer_error_leaves_the_existing_dataset_untouched_and_no_temp_dirs(syn
     shutil.copytree(synthetic_dataset, target)
     before = tree_digest(target)
     options = schema.SchemaOptions(cameras=(), use_videos=False)
-    with pytest.raises(RuntimeError, match="simulated crash"):
-        with DatasetWriter(target, "local/good", options, overwrite=True) as writer:
-            writer.add_frame(schema.Frame(np.zeros(7), np.zeros(12), np.zeros(7)), task="t")
-            writer.save_episode()
+    with pytest.raises(RuntimeError, match="simulated crash"), DatasetWriter(target, "local/good", options, overwrite=True) as writer:
+        writer.add_frame(schema.Frame(np.zeros(7), np.zeros(12), np.zeros(7)), task="t")
+        writer.save_episode()
             raise RuntimeError("simulated crash")
     assert tree_digest(target) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good"]
@@ -114,9 +113,9 @@ def test_writer_refuses_to_replace_without_overwrite_and_rejects_empty_datasets(
         DatasetWriter(synthetic_dataset, "local/x").__enter__()
     from lerobot_torl.data.io import DatasetError
 
-    with pytest.raises(DatasetError, match="no episode was saved"):
-        with DatasetWriter(tmp_path / "empty", "local/empty", schema.SchemaOptions(cameras=(), use_videos=False)):
-            pass
+    with pytest.raises(DatasetError, match="no episode was saved"), \
+            DatasetWriter(tmp_path / "empty", "local/empty", schema.SchemaOptions(cameras=(), use_videos=False)):
+        pass
     assert not (tmp_path / "empty").exists()
 
 

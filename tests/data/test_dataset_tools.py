@@ -176,7 +176,7 @@ def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, 
     assert not any(patch.get_hatch() for ax in fig.axes for patch in ax.patches), "no hatch over the traces"
     band = axis(fig, "control")
     assert len(band.patches) == 3  # policy, human, policy: one thin band, not a span on every panel
-    switch_lines = [l for l in axis(fig, "left force [N]").lines if l.get_linestyle() == "--"]
+    switch_lines = [line for line in axis(fig, "left force [N]").lines if line.get_linestyle() == "--"]
     assert len(switch_lines) == int(np.abs(np.diff(human.astype(int))).sum()) == 2
     gripper, joints = axis(fig, "gripper [mm]"), axis(fig, "joint targets [rad]")
     np.testing.assert_allclose(gripper.lines[0].get_ydata(), [1000 * expected_action(0, f)[6] for f in range(30)], rtol=1e-5)

@@ -36,7 +36,7 @@ def test_arm_joints_inertials_and_actuators(model):
         assert model.body_gravcomp[body.id] == 1.0
     for name in ARM_JOINTS:
         joint = model.joint(name)
-        link = next(l for l in by_body.values() if l["joint"] and l["joint"]["name"] == name)
+        link = next(b for b in by_body.values() if b["joint"] and b["joint"]["name"] == name)
         np.testing.assert_allclose(joint.range, link["joint"]["range"])
         assert joint.frictionloss[0] == pytest.approx(kin["joint_defaults"]["frictionloss"])
         actuator = model.actuator(name)

@@ -82,10 +82,8 @@ def test_holding_the_bar_without_flipping_it_alarms_after_the_patience(arm_q):
     assert alarms == [None] * (2 * patience)
 
 
-def test_latch_precursors_can_be_switched_off_and_do_not_watch_other_subtasks(arm_q):
-    off = ScriptedSupervisor("latch", SupervisorConfig(latch_precursors=False), seed=0)
-    beside = latch_obs(off, arm_q, tool_minus_bar=(0.0, 0.02, 0.0), opening=0.025)
-    assert off.check(beside, LATCH_INFO, command(beside, 0.012)) is None
+def test_latch_precursors_do_not_watch_other_subtasks(arm_q):
     on = ScriptedSupervisor("full_task", seed=0)
+    beside = latch_obs(on, arm_q, tool_minus_bar=(0.0, 0.02, 0.0), opening=0.025)
     assert on.check(beside, {"subtask": "coffee_cup", "stage": 1}, command(beside, 0.012)) is None
     assert on.check(beside, LATCH_INFO, command(beside, 0.012)) == "closing_beside_bar"

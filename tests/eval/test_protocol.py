@@ -62,7 +62,7 @@ def test_protocol_scores_the_scripted_expert_on_the_sim_twin():
 
 
 def test_newest_learner_checkpoint_is_found_in_a_torl_online_run(tmp_path):
-    from lerobot_torl.rl.deploy.cli import newest_checkpoint
+    from lerobot_torl.policies.torl.cli import newest_checkpoint
 
     for step in ("000000100", "000001000", "000000999"):
         (tmp_path / "run" / "checkpoints" / step).mkdir(parents=True)

@@ -56,7 +56,7 @@ def test_real_clis_name_the_wrong_flag_and_write_nothing(tmp_path):
     ("--env.z_vla_dim=0", "--env.z_vla_dim must be in [1, inf], got 0"),
 ])
 def test_torl_online_range_checks_every_run_number_before_creating_the_output(tmp_path, capsys, flag, message):
-    from lerobot_torl.rl import online_cli
+    from lerobot_torl.rl.online import cli as online_cli
 
     flags = flag.split() if flag.startswith("--env.type") else ["--env.type=toy_latch", flag]
     with pytest.raises(SystemExit) as excinfo:

@@ -3,7 +3,6 @@ set-up script finds a suitable Python on its own."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import textwrap
@@ -140,13 +139,10 @@ def test_bootstrap_finds_python_312_or_newer_and_skips_older_ones(tmp_path):
 
 
 def test_bootstrap_fails_clearly_without_a_suitable_python(tmp_path):
-    env = {"PATH": "/nonexistent", "HOME": str(tmp_path), "PYENV_ROOT": str(tmp_path / "nopyenv")}
-    if any(os.access(p, os.X_OK) for p in ("/usr/bin/python3.12", "/usr/bin/python3.13", "/usr/local/bin/python3.12", "/usr/local/bin/python3.13")):
-        env["PATH"] = "/nonexistent"  # system pythons would legitimately be found; the message check below still runs
+    # Nothing on PATH, no pyenv, and no fixed install paths to look at: no Python can be found on any machine.
+    env = {"PATH": "/nonexistent", "HOME": str(tmp_path), "PYENV_ROOT": str(tmp_path / "nopyenv"), "TORL_SYSTEM_PYTHONS": ""}
     result = subprocess.run(["/bin/bash", ROOT / "scripts" / "bootstrap.sh"], capture_output=True, text=True,
                             env={**env, "TORL_VENV": str(tmp_path / "venv")})
-    if result.returncode == 0:
-        return  # a system Python >= 3.12 exists on this machine: discovery legitimately succeeded
     assert result.returncode == 1
     assert "no Python >= 3.12 found" in result.stderr and "lerobot 0.6.1 needs Python >= 3.12" in result.stderr
     assert not (tmp_path / "venv").exists()

@@ -7,7 +7,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
 from lerobot_torl.policies.torl_reference.backbone import (
-    BackboneKeyMismatch,
+    BackboneKeyMismatchError,
     load_pretrained_backbone,
     pi05_checkpoint_to_backbone_keys,
 )
@@ -127,7 +127,7 @@ def test_strict_backbone_loading_round_trips_and_fails_loudly(tmp_path):
     broken.pop("model.action_out_proj.weight")
     broken["model.unexpected.weight"] = torch.zeros(1)
     save_file(broken, str(bad / "model.safetensors"))
-    with pytest.raises(BackboneKeyMismatch, match=r"(?s)missing \(1\).*action_out_proj.weight.*unexpected \(1\).*unexpected.weight"):
+    with pytest.raises(BackboneKeyMismatchError, match=r"(?s)missing \(1\).*action_out_proj.weight.*unexpected \(1\).*unexpected.weight"):
         load_pretrained_backbone(target.model, str(bad))
 
     wide = tmp_path / "wide"
@@ -135,7 +135,7 @@ def test_strict_backbone_loading_round_trips_and_fails_loudly(tmp_path):
     reshaped = dict(state)
     reshaped["model.action_in_proj.bias"] = torch.zeros(99)
     save_file(reshaped, str(wide / "model.safetensors"))
-    with pytest.raises(BackboneKeyMismatch, match=r"(?s)wrong shape \(1\).*action_in_proj.bias"):
+    with pytest.raises(BackboneKeyMismatchError, match=r"(?s)wrong shape \(1\).*action_in_proj.bias"):
         load_pretrained_backbone(target.model, str(wide))
 
     with pytest.raises(FileNotFoundError, match="--policy.pretrained_backbone"):

@@ -368,7 +368,7 @@ def test_default_prompt_length_keeps_the_state_of_every_task():
     tokens = _prompt_step(length)
     # Out-of-range normalised states bin to -1 / 256, the longest prompts.
     states = torch.tensor([[-1.5] * 7, [1.5] * 7, [0.0, 0.1, -0.2, 0.3, -0.4, 0.5, -0.6]])
-    for task, description in TASK_DESCRIPTIONS.items():
+    for description in TASK_DESCRIPTIONS.values():
         ids = tokens(description, states)
         assert ids.shape == (3, length)
         # The state is at the end of the prompt: a truncated prompt would give three equal rows.

@@ -112,8 +112,8 @@ def test_token_encoder_cli_trains_and_loads_frozen(trained_checkpoint, synthetic
     model_dir = out / "checkpoints/last/pretrained_model"
     from lerobot_torl.policies.torl_reference.token_encoder_cli import main
 
-    main(["train", f"--policy-path={model_dir}", f"--dataset-root={synthetic_dataset}",
-          f"--output-dir={tmp_path / 'enc'}", "--steps=8", "--batch-size=4", "--lr=1e-3"])
+    main(["train", f"--policy.path={model_dir}", f"--dataset.root={synthetic_dataset}",
+          f"--output_dir={tmp_path / 'enc'}", "--steps=8", "--batch_size=4", "--lr=1e-3"])
     printed = capsys.readouterr().out
     first, last = map(float, re.search(r"reconstruction_loss first=([0-9.]+) last=([0-9.]+)", printed).groups())
     assert last < first
@@ -135,6 +135,9 @@ def test_token_encoder_cli_help_and_bad_path(tmp_path, capsys):
         main(["train", "--help"])
     assert exit_info.value.code == 0
     help_text = capsys.readouterr().out
-    assert "--policy-path" in help_text and "--dataset-root" in help_text
-    with pytest.raises(SystemExit, match="no config.json"):
-        main(["train", f"--policy-path={tmp_path}", f"--dataset-root={tmp_path}", f"--output-dir={tmp_path / 'o'}"])
+    assert "--policy.path" in help_text and "--dataset.root" in help_text
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", f"--policy.path={tmp_path}", f"--dataset.root={tmp_path}", f"--output_dir={tmp_path / 'o'}"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "--policy.path" in err and "no config.json" in err

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
-from lerobot_torl.rl.context import ReferenceQuery
+from lerobot_torl.rl.refiner.context import ReferenceQuery
 
 torch.set_num_threads(1)
 
@@ -57,7 +57,7 @@ def small_reference(synthetic_dataset, tmp_path_factory):
 
     from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
     from lerobot_torl.policies.torl_reference.token_encoder import TokenEncoderConfig, VLATokenEncoder
-    from lerobot_torl.rl.sim_adapter import TorlReferenceSide
+    from lerobot_torl.rl.reference import TorlReferenceSide
 
     torch.manual_seed(0)
     meta = LeRobotDatasetMetadata("local/synthetic", root=synthetic_dataset)

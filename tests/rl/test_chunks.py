@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from lerobot_torl.rl.chunks import count_takeovers, label_chunks
+from lerobot_torl.rl.refiner.chunks import count_takeovers, label_chunks
 
 K = 10
 

@@ -11,7 +11,7 @@ import torch
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
-from lerobot_torl.rl.learner import Learner
+from lerobot_torl.rl.refiner.learner import Learner
 
 from .conftest import sim_like_observation
 
@@ -30,10 +30,10 @@ def lerobot_batch(obs):
 
 @pytest.mark.parametrize("route", ["latch_lock", "base"])
 def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_reference, tmp_path, route):
-    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
-    from lerobot_torl.rl.deploy.modeling_torl import TorlPolicy, save_torl_policy
-    from lerobot_torl.rl.learner import load_actor, policy_chunk
-    from lerobot_torl.rl.context import stack_queries
+    from lerobot_torl.policies.torl.configuration_torl import TorlConfig
+    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
+    from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
+    from lerobot_torl.rl.refiner.context import stack_queries
 
     policy_dir, tok_dir, width = small_reference
     refiner = refiner_checkpoint(tmp_path / "refiner", width)
@@ -62,15 +62,15 @@ def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_r
 
 
 def test_fixed_route_must_have_a_refiner():
-    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
+    from lerobot_torl.policies.torl.configuration_torl import TorlConfig
 
     with pytest.raises(ConfigError, match="fixed_route"):
         TorlConfig(reference_path="x", fixed_route="latch_lock")
 
 
 def test_lerobot_eval_runs_the_torl_policy_on_the_twin(small_reference, tmp_path):
-    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
-    from lerobot_torl.rl.deploy.modeling_torl import save_torl_policy
+    from lerobot_torl.policies.torl.configuration_torl import TorlConfig
+    from lerobot_torl.policies.torl.modeling_torl import save_torl_policy
 
     policy_dir, tok_dir, width = small_reference
     refiner = refiner_checkpoint(tmp_path / "refiner", width)
@@ -87,7 +87,7 @@ def test_lerobot_eval_runs_the_torl_policy_on_the_twin(small_reference, tmp_path
 
 def test_latchbox_env_config_with_a_torl_reference(small_reference):
     """--env.type=torl_latchbox --env.reference_path=...: z_vla width from the token encoder, one real query."""
-    from lerobot_torl.rl.online_cli import LatchboxEnvConfig
+    from lerobot_torl.rl.online.cli import LatchboxEnvConfig
 
     policy_dir, tok_dir, width = small_reference
     with pytest.raises(ValueError, match="z_vla_dim=7"):
@@ -110,9 +110,9 @@ def deployed_policy(small_reference, tmp_path, device="cpu"):
     """A ``torl`` policy with every part: reference + token encoder, estimator (z_vla stream on), one refiner."""
     from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
     from lerobot_torl.rl.config import EstimatorConfig
-    from lerobot_torl.rl.deploy.configuration_torl import TorlConfig
-    from lerobot_torl.rl.deploy.modeling_torl import TorlPolicy, save_torl_policy
-    from lerobot_torl.rl.estimator import StageEstimator, save_estimator
+    from lerobot_torl.policies.torl.configuration_torl import TorlConfig
+    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
+    from lerobot_torl.rl.stage.estimator import StageEstimator, save_estimator
 
     policy_dir, tok_dir, width = small_reference
     estimator = save_estimator(StageEstimator(EstimatorConfig(stage_labels=tuple(DEFAULT_STAGE_LABELS), d_model=16, num_layers=1, num_heads=2,

@@ -1,6 +1,6 @@
 import pytest
 
-from lerobot_torl.rl.gate import BASE_ROUTE, RouteGate, default_route_map
+from lerobot_torl.rl.stage.gate import BASE_ROUTE, RouteGate, default_route_map
 
 LABELS = ("base", "cup_insert", "latch_lock", "egg_grasp", "egg_place", "transport")
 

@@ -3,10 +3,10 @@
 import numpy as np
 import torch
 
-from lerobot_torl.rl import diagnostics
+from lerobot_torl.eval import diagnostics
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
-from lerobot_torl.rl.learner import Learner
-from lerobot_torl.rl.synthetic import synthetic_replay
+from lerobot_torl.rl.refiner.learner import Learner
+from tests.helpers.synthetic_replay import synthetic_replay
 
 
 def test_auc_hand_computed():
@@ -34,9 +34,11 @@ def test_q_ic_separates_boundary_from_clean_while_q_task_does_not(tmp_path):
     # the checkpoint + replay on disk give the same diagnostics through the CLI path
     learner.save_checkpoint(tmp_path / "ckpt")
     replay.flush(tmp_path / "replay")
-    from lerobot_torl.rl.diagnose import main
+    from lerobot_torl.eval.diagnose_cli import main
 
-    report = main(["--replay", str(tmp_path / "replay"), "--checkpoint", str(tmp_path / "ckpt"), "--actor_checkpoints", str(tmp_path / "ckpt"), str(tmp_path / "ckpt"), "--out", str(tmp_path / "report.json")])
+    ckpt = tmp_path / "ckpt"
+    report = main([f"--replay_path={tmp_path / 'replay'}", f"--checkpoint_path={ckpt}", f"--actor_checkpoints=[{ckpt}, {ckpt}]",
+                   f"--output_path={tmp_path / 'report.json'}"])
     assert abs(report["table7"][1]["auc"] - table[report["table7"][1]["critic_action"]]["auc"]) < 1e-6
     assert report["table6"]["distribution"]["boundary_contexts"] == len(boundary)
     assert (tmp_path / "report.json").is_file()

@@ -1,14 +1,13 @@
 import copy
-import json
 
 import numpy as np
 import pytest
 import torch
 
 from lerobot_torl.rl.config import LearnerConfig
-from lerobot_torl.rl.learner import Learner, load_actor
-from lerobot_torl.rl.networks import Actor, Critics, context_group_dims
-from lerobot_torl.rl.replay import ChunkRecord, ChunkReplay
+from lerobot_torl.rl.refiner.learner import Learner, load_actor
+from lerobot_torl.rl.refiner.networks import Actor, Critics, context_group_dims
+from lerobot_torl.rl.refiner.replay import ChunkRecord, ChunkReplay
 
 from .conftest import SMALL_DIMS, random_query, small_refiner
 
@@ -141,24 +140,6 @@ def test_checkpoint_roundtrip_and_resume_state(tmp_path, rng, learner_cfg):
     assert cfg.variant == "torl" and normalizer.fitted
 
 
-def test_checkpoint_from_unfused_optimizer_resumes_fused_with_identical_update(tmp_path, rng, learner_cfg):
-    learner, replay = trained_learner(rng, learner_cfg, steps=2)
-    learner.save_checkpoint(tmp_path / "ckpt")
-    state_path = tmp_path / "ckpt" / "learner_state.json"
-    state = json.loads(state_path.read_text())
-    for groups in state["optimizer_param_groups"].values():  # as written before the optimisers were fused
-        for group in groups:
-            group["fused"] = None
-    state_path.write_text(json.dumps(state))
-    restored = Learner.from_checkpoint(tmp_path / "ckpt")
-    assert all(g["fused"] for opt in (restored.actor_optimizer, restored.critic_optimizer) for g in opt.param_groups)
-    batch = replay.sample(16, np.random.default_rng(5))
-    learner.step(batch)
-    restored.step(batch)
-    for a, b in zip([*learner.critics.parameters(), *learner.actor.parameters()], [*restored.critics.parameters(), *restored.actor.parameters()]):
-        torch.testing.assert_close(a, b)
-
-
 def test_bf16_matmul_learner_tracks_the_float32_one(rng):
     replay = filled_replay(rng)
     fit = {k: replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")}
@@ -180,7 +161,7 @@ def test_failed_checkpoint_save_keeps_previous(tmp_path, rng, learner_cfg, monke
     learner = Learner(small_refiner(), learner_cfg)
     learner.save_checkpoint(tmp_path / "ckpt")
     learner.step_count = 99
-    import lerobot_torl.rl.learner as module
+    import lerobot_torl.rl.refiner.learner as module
 
     def broken(*args, **kwargs):
         raise OSError("disk full")

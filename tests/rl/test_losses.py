@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from lerobot_torl.rl import losses
-from lerobot_torl.rl.networks import Critics, ema_update
+from lerobot_torl.rl.refiner import losses
+from lerobot_torl.rl.refiner.networks import Critics, ema_update
 
 from .conftest import small_refiner
 
@@ -38,7 +38,7 @@ def test_q_ic_targets_order_success_clean_boundary_failure():
     a boundary -> -1 whatever the human segment is worth; a failure at step 7 -> -1 (R = 0 would be above
     the boundary: the ordering a fast self-inflicted failure must not win).
     """
-    from lerobot_torl.rl.chunks import label_chunks
+    from lerobot_torl.rl.refiner.chunks import label_chunks
 
     gamma, c_int, k = 0.99, 1.0, 10
     # rows: success | clean, then a policy chunk | boundary, then the human's chunk | failure

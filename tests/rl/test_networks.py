@@ -3,7 +3,7 @@
 import torch
 from torch import nn
 
-from lerobot_torl.rl.networks import Critics
+from lerobot_torl.rl.refiner.networks import Critics
 
 from .conftest import small_refiner
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig, ScheduleConfig
-from lerobot_torl.rl.online import OnlineRunner
-from lerobot_torl.rl.replay import ChunkReplay
-from lerobot_torl.rl.toy_env import ToyLatchEnv, ToyReference
+from lerobot_torl.rl.online.runner import OnlineRunner
+from lerobot_torl.rl.refiner.replay import ChunkReplay
+from lerobot_torl.rl.online.toy import ToyLatchEnv, ToyReference
 
 DIMS = ContextDims(z_vla=8)
 
@@ -57,14 +57,9 @@ def test_resume_continues_from_checkpoint_and_replay(tmp_path, capsys):
     chunks, steps = len(first.replay), first.learner.step_count
     with pytest.raises(FileExistsError, match="resume"):
         make_runner(tmp_path / "run", SCHEDULE)
-    # An episode log written before the failure column existed is read and upgraded, not misaligned.
     log = tmp_path / "run" / "episodes.csv"
     with log.open() as fh:
-        old_rows = [{k: v for k, v in r.items() if k != "failure"} for r in csv.DictReader(fh)]
-    with log.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(old_rows[0]))
-        writer.writeheader()
-        writer.writerows(old_rows)
+        old_rows = list(csv.DictReader(fh))
     longer = ScheduleConfig(**{**SCHEDULE.__dict__, "total_chunks": 48})
     capsys.readouterr()
     second = make_runner(tmp_path / "run", longer, resume=True, wait_for_learner=True)
@@ -82,6 +77,15 @@ def test_resume_continues_from_checkpoint_and_replay(tmp_path, capsys):
     assert second.warmup_chunks() == first.warmup_chunks()
     assert second.learner.step_count == 30 + 5 * second.online_chunks()
     assert second.online_chunks() >= 48
+
+
+def test_an_episode_log_with_other_columns_is_an_error_naming_the_file(tmp_path):
+    from lerobot_torl.rl.online.episode_log import EPISODE_COLUMNS, read_episode_log
+
+    log = tmp_path / "episodes.csv"
+    log.write_text(",".join(c for c in EPISODE_COLUMNS if c != "failure") + "\n")
+    with pytest.raises(ValueError, match=f"{log}: columns .* expected .*'failure'"):
+        read_episode_log(tmp_path)
 
 
 def test_slow_learner_never_stalls_collection(tmp_path):
@@ -123,6 +127,7 @@ class WindowedEnv:
     ``window``; the human controls the chunks flagged in ``human``. Records every chunk it was given."""
 
     stage = "latch_lock"
+    training_episodes = 0
 
     def __init__(self, window, human):
         self.window, self.human = window, human
@@ -134,8 +139,11 @@ class WindowedEnv:
     def in_window(self, obs):
         return self.window[obs["t"]]
 
+    def stage_index(self, obs):
+        return 0
+
     def execute(self, chunk, *, allow_intervention=True):
-        from lerobot_torl.rl.interfaces import ChunkOutcome
+        from lerobot_torl.rl.online.protocol import ChunkOutcome
 
         t, k = self.t, DIMS.chunk
         self.t += 1
@@ -154,7 +162,7 @@ class CountingReference:
         pass
 
     def query(self, obs):
-        from lerobot_torl.rl.context import ReferenceQuery
+        from lerobot_torl.rl.refiner.context import ReferenceQuery
 
         t, d = float(obs["t"]), DIMS
         return ReferenceQuery(np.zeros(d.z_vla), np.full(d.proprio, t), np.full((d.chunk, d.action), t),

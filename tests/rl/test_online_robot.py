@@ -38,9 +38,9 @@ def rig():
 
 
 def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, small_reference, tmp_path, monkeypatch):
-    from lerobot_torl.rl import online_cli
-    from lerobot_torl.rl.replay import ChunkReplay
-    from lerobot_torl.robots.chunk_env import PiperPikaChunkEnv
+    from lerobot_torl.rl.online import cli as online_cli
+    from lerobot_torl.rl.refiner.replay import ChunkReplay
+    from lerobot_torl.rl.online.robot_env import PiperPikaChunkEnv
     from lerobot_torl.robots.teleop.intervention import InterventionTeleopCore
 
     arm, leader, pika = rig
@@ -106,7 +106,7 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, 
     assert (ckpt / "learner_state.json").is_file()
     assert json.loads((out / "summary.json").read_text())["learner_steps"] == 13
 
-    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    rows = list(csv.DictReader((out / "episodes.csv").read_text().splitlines()))
     assert [(r["phase"], r["success"], r["steps"], r["human_steps"], r["interventions"]) for r in rows] == [
         ("warmup", "True", "27", "4", "1"), ("online", "False", "14", "10", "1")]
 
@@ -152,7 +152,7 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, 
 
 
 def test_torl_online_needs_env_or_robot_and_teleop(tmp_path, capsys):
-    from lerobot_torl.rl import online_cli
+    from lerobot_torl.rl.online import cli as online_cli
 
     # A bad flag combination is one "torl-online: error: ..." line on stderr and exit 2 (config_errors.parse_or_exit),
     # before the output directory exists.
@@ -172,8 +172,8 @@ def test_torl_online_needs_env_or_robot_and_teleop(tmp_path, capsys):
 def test_estimator_routed_reference_marks_the_window_from_the_gate():
     from types import SimpleNamespace
 
-    from lerobot_torl.rl.gate import RouteGate, default_route_map
-    from lerobot_torl.rl.robot_adapter import EstimatorRoutedReference
+    from lerobot_torl.rl.stage.gate import RouteGate, default_route_map
+    from lerobot_torl.rl.online.robot import EstimatorRoutedReference
 
     from .conftest import random_query
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.sim_adapter import TorlReferenceSide
+from lerobot_torl.rl.reference import TorlReferenceSide
 
 from .conftest import sim_like_observation
 

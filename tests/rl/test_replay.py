@@ -1,7 +1,9 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from lerobot_torl.rl.replay import ChunkRecord, ChunkReplay
+from lerobot_torl.rl.refiner.replay import ChunkRecord, ChunkReplay
 
 from .conftest import SMALL_DIMS, random_query
 
@@ -86,10 +88,10 @@ def test_crash_during_flush_keeps_the_previous_replay(tmp_path, rng, monkeypatch
     replay.add(record(rng, 0, last=True))
     replay.flush()
     replay.add(record(rng, 1, last=True))
-    import lerobot_torl.rl.replay as module
+    import lerobot_torl.rl.refiner.replay as module
 
     def crash(tensors, path):
-        open(path, "wb").write(b"partial")
+        Path(path).write_bytes(b"partial")
         raise KeyboardInterrupt
 
     monkeypatch.setattr(module, "save_file", crash)
@@ -114,17 +116,17 @@ def test_load_names_missing_manifest(tmp_path):
         ChunkReplay.load(tmp_path)
 
 
-def test_a_replay_written_before_segment_end_existed_still_loads(rng, tmp_path):
+def test_a_shard_without_a_column_is_an_error_naming_the_file_and_column(rng, tmp_path):
     from safetensors.numpy import load_file, save_file
 
     replay = ChunkReplay(SMALL_DIMS, gamma=0.99, rho_int=0.5, directory=tmp_path)
     replay.add(record(rng, 0))
     replay.add(record(rng, 0, human_steps=6, last=True))
     replay.flush()
-    for shard in tmp_path.glob("shard-*.safetensors"):  # what an older version wrote: no segment_end column
+    shards = sorted(tmp_path.glob("shard-*.safetensors"))
+    for shard in shards:
         tensors = load_file(str(shard))
         del tensors["segment_end"]
         save_file(tensors, str(shard))
-    loaded = ChunkReplay.load(tmp_path)
-    assert loaded.column("segment_end").tolist() == [0, 0]
-    assert loaded.labels().boundary.tolist() == [True, False]  # adjacent rows still hand over
+    with pytest.raises(ValueError, match=rf"{shards[0].name}: missing columns \['segment_end'\]"):
+        ChunkReplay.load(tmp_path)

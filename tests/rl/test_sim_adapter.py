@@ -5,8 +5,8 @@ import numpy as np
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
 
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig, ScheduleConfig
-from lerobot_torl.rl.online import OnlineRunner
-from lerobot_torl.rl.sim_adapter import LatchboxChunkEnv, ScriptedChunkReference
+from lerobot_torl.rl.online.runner import OnlineRunner
+from lerobot_torl.rl.online.sim import LatchboxChunkEnv, ScriptedChunkReference
 
 DIMS = ContextDims(z_vla=16)
 
@@ -83,7 +83,7 @@ def test_a_resumed_run_draws_new_training_scenes_and_scored_trials_keep_their_se
 
 def saved_estimator(path, z_vla=16):
     from lerobot_torl.rl.config import EstimatorConfig
-    from lerobot_torl.rl.estimator import StageEstimator, save_estimator
+    from lerobot_torl.rl.stage.estimator import StageEstimator, save_estimator
 
     cfg = EstimatorConfig(stage_labels=tuple(DEFAULT_STAGE_LABELS), d_model=16, num_layers=1, num_heads=2, use_vla_token=False, dims=ContextDims(z_vla=z_vla))
     return save_estimator(StageEstimator(cfg), path)
@@ -103,8 +103,8 @@ def scripted_predictions(router, sequence):
 def test_torl_online_on_the_twin_routes_by_the_estimator_and_gate(tmp_path):
     import pytest
 
-    from lerobot_torl.rl.online_cli import LatchboxEnvConfig
-    from lerobot_torl.rl.routing import EstimatorRoutedReference
+    from lerobot_torl.rl.online.cli import LatchboxEnvConfig
+    from lerobot_torl.rl.stage.routing import EstimatorRoutedReference
 
     with pytest.raises(ValueError, match="--env.estimator_path=.*--env.routing=ground_truth"):
         LatchboxEnvConfig().build("latch_lock")  # neither: no silent ground-truth routing

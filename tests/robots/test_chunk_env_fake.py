@@ -13,7 +13,7 @@ def test_chunk_runs_policy_steps_then_human_takeover_then_success(fake_piper, fa
     from lerobot.robots import make_robot_from_config
     from lerobot.teleoperators import make_teleoperator_from_config
 
-    from lerobot_torl.robots.chunk_env import PiperPikaChunkEnv
+    from lerobot_torl.rl.online.robot_env import PiperPikaChunkEnv
     from lerobot_torl.robots.piper_pika.config_piper_pika import PiperPikaConfig
     from lerobot_torl.robots.teleop.config_piper_pika_teleop import PiperPikaTeleopConfig
 
@@ -92,7 +92,7 @@ class _IdleTeleop:
 
 
 def test_chunk_env_history_is_ten_samples_0p2_s_apart_at_20_hz():
-    from lerobot_torl.robots.chunk_env import PiperPikaChunkEnv
+    from lerobot_torl.rl.online.robot_env import PiperPikaChunkEnv
 
     env = PiperPikaChunkEnv(_CountingRobot(), _IdleTeleop(), stage="latch_lock", fps=20, connect=False)
     obs = env.reset()
@@ -121,7 +121,7 @@ def test_chunk_env_history_is_ten_samples_0p2_s_apart_at_20_hz():
 def test_chunk_env_keys_window_opens_on_the_stage_number_key():
     from types import SimpleNamespace
 
-    from lerobot_torl.robots.chunk_env import PiperPikaChunkEnv
+    from lerobot_torl.rl.online.robot_env import PiperPikaChunkEnv
 
     teleop = _IdleTeleop()
     teleop.core = SimpleNamespace(stage=2, estop_requested=False)  # left over from the previous episode

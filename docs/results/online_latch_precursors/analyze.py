@@ -1,7 +1,7 @@
 """Summaries of torl-online runs from their episodes.csv and summary.json: online quarters, eval failures."""
 import collections, json, sys
 from pathlib import Path
-from lerobot_torl.rl.online import read_episode_log
+from lerobot_torl.rl.online.episode_log import read_episode_log
 
 def quarter_stats(rows):
     steps = sum(r.steps for r in rows)

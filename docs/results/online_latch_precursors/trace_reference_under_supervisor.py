@@ -3,7 +3,7 @@ human, no refiner): success, failure, human steps and the alarms that made it ta
 Usage: python trace_reference_under_supervisor.py EPISODES SEED on|off   (off: --env.supervisor_latch_precursors=false)"""
 import json, os, sys, types
 import numpy as np
-from lerobot_torl.rl.sim_adapter import build_latchbox
+from lerobot_torl.rl.online.sim import build_latchbox
 from lerobot_torl.envs.physics import GRIPPER_CATEGORIES, STATIC_CATEGORIES
 
 cfg = types.SimpleNamespace(task="latch", seed=int(sys.argv[2]) if len(sys.argv) > 2 else 5, reference_path=os.environ.get("REFERENCE", "/tmp/lt/train/torl/checkpoints/001500/pretrained_model"),

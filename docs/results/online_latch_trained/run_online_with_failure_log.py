@@ -2,8 +2,8 @@
 wraps OnlineRunner.run_episode and reads the sim env's final info["failure"]."""
 import json, sys
 from pathlib import Path
-from lerobot_torl.rl import online
-from lerobot_torl.rl.online_cli import cli
+from lerobot_torl.rl.online import runner as online
+from lerobot_torl.rl.online.cli import cli
 
 out = next(a.split("=", 1)[1] for a in sys.argv if a.startswith("--output_dir="))
 Path(out).mkdir(parents=True, exist_ok=True)

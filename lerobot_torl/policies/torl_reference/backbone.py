@@ -164,13 +164,13 @@ TIED_VLM_KEYS = ("paligemma_with_expert.paligemma.lm_head.weight",
                  "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight")
 
 
-class BackboneKeyMismatch(RuntimeError):
+class BackboneKeyMismatchError(RuntimeError):
     pass
 
 
 def check_backbone_keys(backbone: nn.Module, checkpoint_keys: set[str], source: str,
                         shapes: dict[str, tuple[int, ...]] | None = None) -> None:
-    """Raise ``BackboneKeyMismatch`` naming the keys when mapped checkpoint keys do not equal the backbone's."""
+    """Raise ``BackboneKeyMismatchError`` naming the keys when mapped checkpoint keys do not equal the backbone's."""
     model_state = backbone.state_dict()
     expected = set(model_state)
     missing = sorted(expected - checkpoint_keys)
@@ -182,7 +182,7 @@ def check_backbone_keys(backbone: nn.Module, checkpoint_keys: set[str], source: 
     if missing or unexpected or wrong_shape:
         def show(items):
             return "\n    ".join(items[:10]) + (f"\n    ... and {len(items) - 10} more" if len(items) > 10 else "")
-        raise BackboneKeyMismatch(
+        raise BackboneKeyMismatchError(
             f"pi0.5 backbone weights from {source} do not match --policy.backbone (strict loading):\n"
             f"  missing ({len(missing)}):\n    {show(missing)}\n  unexpected ({len(unexpected)}):\n    {show(unexpected)}\n"
             f"  wrong shape ({len(wrong_shape)}):\n    {show(wrong_shape)}"

@@ -16,6 +16,8 @@ from lerobot.policies.pi05.configuration_pi05 import PI05Config
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from lerobot_torl.config_errors import ConfigError, check_choice, check_range
+from lerobot_torl.data.schema import FPS
+from lerobot_torl.data.wrench import HISTORY_LEN, HISTORY_WINDOW_S
 
 WRENCH_KEY = "observation.wrench"
 STATE_DIM = 7  # 6 joints + gripper (lerobot_torl.data.schema.STATE_DIM)
@@ -78,9 +80,9 @@ class TorlReferenceConfig(PI05Config):
     predict_future_wrench: bool = True  # False: the joint variable is the action chunk only
     use_moe: bool = True  # False: one dense expert MLP instead of the routed mixture
     use_bypass: bool = True  # False: G_t = Pi_tac(F_t) only (no alpha * P^H_tac(z_tac))
-    wrench_history_len: int = 10  # J samples over wrench_history_window_s, current-centred
-    wrench_history_window_s: float = 2.0  # [paper] 2.0 s -> spacing 0.2 s
-    control_fps: float = 20.0  # rate of select_action calls; the deployment history buffer assumes it
+    wrench_history_len: int = HISTORY_LEN  # J samples over wrench_history_window_s, current-centred
+    wrench_history_window_s: float = HISTORY_WINDOW_S
+    control_fps: float = float(FPS)  # rate of select_action calls; the deployment history buffer assumes it
     wrench_dim: int = WRENCH_DIM
     lambda_w: float = 0.3  # weight of the future-wrench part of the flow-matching loss
     wrench_encoder_hidden: int = 256
@@ -104,9 +106,8 @@ class TorlReferenceConfig(PI05Config):
     contact_n_action_steps: int | None = None
     contact_force_threshold: float = 0.5
 
-    # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone: pi05 keeps pi0.5's
-    # fine-tuning values (2.5e-5 -> 2.5e-6); small trains from scratch and needs ~20x more (5e-4 -> 5e-5): at
-    # pi0.5's values the demo's 1200-step small run ended at action_loss 1.2, at ~5e-4 a latch run reached 0.09.
+    # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone (LEARNING_RATES): pi05
+    # keeps pi0.5's fine-tuning values; small trains from scratch and needs ~20x more (measured: docs/reference.md).
     optimizer_lr: float | None = None
     scheduler_decay_lr: float | None = None
     # Tokens of the pi0.5 prompt (task + binned state). None picks by tokenizer (TOKENIZER_MAX_LENGTHS); a prompt

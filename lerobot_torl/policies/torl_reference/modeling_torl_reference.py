@@ -54,7 +54,7 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass
-class ReferenceQuery:
+class ReferenceOutputs:
     """Everything one reference-model query yields (one VLA forward; Stage II reuses it, paper App. A.3, docs/online.md).
 
     Shapes: B batch, H = chunk_size, N prefix length, d_vl VLM width. ``None`` where the variant lacks it.
@@ -343,7 +343,7 @@ class TorlReferencePolicy(PI05Policy):
 
     @torch.no_grad()
     def reference_query(self, batch: dict[str, Tensor], noise: Tensor | None = None, token_encoder=None,
-                        **rtc_kwargs) -> ReferenceQuery:
+                        **rtc_kwargs) -> ReferenceOutputs:
         """One reference-model query: action chunk, future wrench and the features Stage II reuses.
 
         ``batch`` is a preprocessed batch (after the policy preprocessor). ``noise`` (B, H, max_action_dim)
@@ -381,7 +381,7 @@ class TorlReferencePolicy(PI05Policy):
         mask = valid.unsqueeze(-1).to(prefix.dtype)
         pooled = ((prefix * mask).sum(1) / mask.sum(1).clamp(min=1)).float()
         z_vla = token_encoder.encode(prefix.float(), valid) if token_encoder is not None else None
-        return ReferenceQuery(
+        return ReferenceOutputs(
             actions=actions, actions_absolute=actions_abs, wrench_residual=residual, wrench_future=future,
             wrench_residual_normalised=residual_n, prefix_hidden=prefix.float(), prefix_valid=valid,
             prefix_pooled=pooled, wrench_token=None if z_tac is None else z_tac.squeeze(1), z_vla=z_vla,

@@ -1,7 +1,7 @@
 """``torl-token-encoder``: train the z_vla token encoder on a frozen reference checkpoint (paper App. A.3, docs/reference.md "Interface for Stage II").
 
-    torl-token-encoder train --policy-path outputs/train/ref/checkpoints/last/pretrained_model \\
-        --dataset-root data/sim_demos --output-dir outputs/token_encoder --steps 2000
+    torl-token-encoder train --policy.path=outputs/train/ref/checkpoints/last/pretrained_model \\
+        --dataset.root=data/sim_demos --output_dir=outputs/token_encoder --steps=2000
 
 The reference model stays frozen (its prefix hidden states are computed under no_grad); only the encoder
 and its reconstruction decoder learn. Load the result with ``VLATokenEncoder.load(dir)`` (frozen) and pass
@@ -10,37 +10,57 @@ it to ``TorlReferencePolicy.reference_query(batch, token_encoder=...)``.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_torl.config_errors import ConfigError, check_range, parse_command_or_exit
+
 logger = logging.getLogger("torl-token-encoder")
+COMMANDS = ("train",)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="torl-token-encoder", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
-    train = sub.add_parser("train", help="train the token encoder on a frozen torl_reference checkpoint")
-    train.add_argument("--policy-path", required=True, type=Path,
-                       help="torl_reference checkpoint directory (…/pretrained_model with config.json, model.safetensors, "
-                            "policy_preprocessor.json)")
-    train.add_argument("--dataset-root", required=True, type=Path, help="LeRobot v3 dataset in the project schema")
-    train.add_argument("--dataset-repo-id", default="local/dataset", help="repo id recorded for the dataset (default: %(default)s)")
-    train.add_argument("--output-dir", required=True, type=Path, help="where token_encoder.{json,safetensors} go")
-    train.add_argument("--steps", type=int, default=2000, help="gradient steps (default: %(default)s)")
-    train.add_argument("--batch-size", type=int, default=8, help="(default: %(default)s)")
-    train.add_argument("--lr", type=float, default=3e-4, help="AdamW learning rate (default: %(default)s)")
-    train.add_argument("--d-model", type=int, default=256, help="encoder width (default: %(default)s)")
-    train.add_argument("--num-layers", type=int, default=2, help="encoder layers (default: %(default)s)")
-    train.add_argument("--device", default=None, help="torch device (default: the checkpoint's)")
-    train.add_argument("--num-workers", type=int, default=0, help="DataLoader workers (default: %(default)s)")
-    train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
-    return parser
+@dataclass
+class EncoderDatasetConfig:
+    root: str = ""  # LeRobot v3 dataset in the project schema
+    repo_id: str = "local/dataset"  # repo id recorded for the dataset
 
 
-def train(args: argparse.Namespace) -> Path:
+@dataclass
+class EncoderReferenceConfig:
+    path: str = ""  # torl_reference checkpoint directory (…/pretrained_model: config.json, model.safetensors, processors)
+
+
+@dataclass
+class TokenEncoderTrainConfig:
+    policy: EncoderReferenceConfig = field(default_factory=EncoderReferenceConfig)
+    dataset: EncoderDatasetConfig = field(default_factory=EncoderDatasetConfig)
+    output_dir: str = ""  # where token_encoder.{json,safetensors} go
+    steps: int = 2000  # gradient steps
+    batch_size: int = 8
+    lr: float = 3e-4  # AdamW learning rate
+    d_model: int = 256  # encoder width
+    num_layers: int = 2  # encoder layers
+    device: str | None = None  # torch device (None: the checkpoint's)
+    num_workers: int = 0  # DataLoader workers
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (Path(self.policy.path) / "config.json").is_file():
+            raise ConfigError(f"--policy.path={self.policy.path!r}: no config.json (expected a pretrained_model directory)")
+        if not (Path(self.dataset.root) / "meta" / "info.json").is_file():
+            raise ConfigError(f"--dataset.root={self.dataset.root!r}: no meta/info.json (not a LeRobot dataset)")
+        if not self.output_dir:
+            raise ConfigError("--output_dir is required (where the token encoder is written)")
+        for flag, value in (("--steps", self.steps), ("--batch_size", self.batch_size), ("--d_model", self.d_model),
+                            ("--num_layers", self.num_layers)):
+            check_range(flag, value, low=1)
+        check_range("--lr", self.lr, low=0.0, low_open=True)
+        check_range("--num_workers", self.num_workers, low=0)
+
+
+def train(args: TokenEncoderTrainConfig) -> Path:
     import torch
     from tqdm import tqdm
 
@@ -53,12 +73,8 @@ def train(args: argparse.Namespace) -> Path:
     from .modeling_torl_reference import TorlReferencePolicy
     from .token_encoder import TokenEncoderConfig, VLATokenEncoder
 
-    if not (args.policy_path / "config.json").is_file():
-        raise SystemExit(f"--policy-path {args.policy_path}: no config.json (expected a pretrained_model directory)")
-    if not (args.dataset_root / "meta" / "info.json").is_file():
-        raise SystemExit(f"--dataset-root {args.dataset_root}: no meta/info.json (not a LeRobot dataset)")
     torch.manual_seed(args.seed)
-    policy = TorlReferencePolicy.from_pretrained(args.policy_path)
+    policy = TorlReferencePolicy.from_pretrained(args.policy.path)
     if args.device:
         policy.config.device = args.device
         policy.to(args.device)
@@ -66,14 +82,14 @@ def train(args: argparse.Namespace) -> Path:
     for p in policy.parameters():
         p.requires_grad_(False)
     policy.eval()
-    preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(args.policy_path),
+    preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(args.policy.path),
                                                preprocessor_overrides={"device_processor": {"device": str(device)}})
-    dataset = LeRobotDataset(args.dataset_repo_id, root=args.dataset_root)
-    register_training_dataset(args.dataset_root, dataset.meta.fps)  # the batches' wrench windows come from it
+    dataset = LeRobotDataset(args.dataset.repo_id, root=args.dataset.root)
+    register_training_dataset(args.dataset.root, dataset.meta.fps)  # the batches' wrench windows come from it
     loader = torch.utils.data.DataLoader(dataset, batch_size=args.batch_size, shuffle=True, drop_last=True,
                                          num_workers=args.num_workers)
     if len(loader) == 0:
-        raise SystemExit(f"--batch-size {args.batch_size} exceeds the dataset's {len(dataset)} frames")
+        raise SystemExit(f"torl-token-encoder: error: --batch_size={args.batch_size} exceeds the dataset's {len(dataset)} frames")
 
     def prefix_of(raw):
         with torch.no_grad():
@@ -112,9 +128,10 @@ def train(args: argparse.Namespace) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    args = build_parser().parse_args(argv)
-    if args.command == "train":
-        train(args)
+    # A bad flag is one "error:" line and exit 2, before anything is read (config_errors.ConfigError).
+    command, cfg = parse_command_or_exit(TokenEncoderTrainConfig, COMMANDS, args=argv, prog="torl-token-encoder")
+    if command == "train":
+        train(cfg)
     return 0
 
 

@@ -15,6 +15,7 @@ Needs python-can and pyserial (the ``[hardware]`` or ``[test]`` extra). Used by 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -219,7 +220,5 @@ class FakePikaDevice:
         self._stop.set()
         self._thread.join(timeout=1.0)
         for fd in (self.master, self._slave):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass

@@ -173,7 +173,7 @@ class PiperPikaDriver:
             raise PiperPikaError("piper_pika is already connected")
         opened: list = []
         try:
-            for pad, sensor in self.pads.items():
+            for sensor in self.pads.values():
                 sensor.connect()
                 opened.append(sensor)
             # Cameras before the arm: a missing camera must fail before any motor is enabled.

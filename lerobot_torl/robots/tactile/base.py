@@ -68,7 +68,7 @@ class TactileSensor(abc.ABC):
     def _read_sample(self) -> TactileFrame | None:
         """Block for about one sample period and return the newest raw sample (None: nothing new)."""
 
-    def _close(self) -> None:
+    def _close(self) -> None:  # noqa: B027 - optional hook: a sensor with nothing to release keeps it
         """Release the device."""
 
     # --- lifecycle -----------------------------------------------------------------------------

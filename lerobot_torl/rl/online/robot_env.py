@@ -1,4 +1,4 @@
-"""The real robot as the online loop's ``ChunkEnv`` (``lerobot_torl.rl.interfaces``), human in the loop.
+"""The real robot as the online loop's ``ChunkEnv`` (``lerobot_torl.rl.online.protocol``), human in the loop.
 
 ``execute`` runs one (K, 7) chunk of absolute joint/gripper targets at ``fps`` (20 Hz: K=10 steps =
 0.5 s); at every step the teleoperator's takeover toggle (``is_intervention``) decides who commands the
@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from lerobot_torl.data.schema import ACTION_NAMES, CAMERAS, DEFAULT_STAGE_LABELS, STATE_NAMES, WRENCH_NAMES
+from lerobot_torl.data.schema import ACTION_NAMES, CAMERAS, DEFAULT_STAGE_LABELS, FPS, STATE_NAMES, WRENCH_NAMES
 from lerobot_torl.data.wrench import HISTORY_LEN, HISTORY_WINDOW_S, WrenchHistoryBuffer
 from lerobot_torl.robots.piper_pika.driver import EmergencyStopError
 
@@ -47,7 +47,7 @@ WINDOWS = ("episode", "keys", "estimator")
 
 
 class PiperPikaChunkEnv:
-    def __init__(self, robot, teleop, stage: str, fps: int = 20, max_episode_steps: int = 600, connect: bool = True, *,
+    def __init__(self, robot, teleop, stage: str, fps: int = FPS, max_episode_steps: int = 600, connect: bool = True, *,
                  window: str = "episode", stage_labels: tuple[str, ...] = DEFAULT_STAGE_LABELS,
                  image_shapes: dict[str, tuple[int, int]] | None = None, wait_for_operator: bool = False,
                  history_len: int = HISTORY_LEN, history_window_s: float = HISTORY_WINDOW_S, fresh_timeout_s: float = 1.0):
@@ -71,6 +71,7 @@ class PiperPikaChunkEnv:
         self.history = WrenchHistoryBuffer(fps=fps, history_len=history_len, history_window_s=history_window_s)
         self.steps = 0
         self.overruns = 0  # control steps that took more than 1.5 periods (timing diagnostics)
+        self.training_episodes = 0  # ChunkEnv protocol; the operator sets every scene, so nothing reads it
         if connect:
             if not teleop.is_connected:
                 teleop.connect()
@@ -168,7 +169,7 @@ class PiperPikaChunkEnv:
         value = packed_obs.get("in_window")
         if value is None:
             raise RuntimeError("window=estimator but no stage estimator routed this observation "
-                               "(build the reference side with lerobot_torl.rl.robot_adapter.EstimatorRoutedReference)")
+                               "(build the reference side with lerobot_torl.rl.stage.routing.EstimatorRoutedReference)")
         return bool(value)
 
     def stage_index(self, packed_obs: dict[str, Any]) -> int:
@@ -177,7 +178,7 @@ class PiperPikaChunkEnv:
 
     # -- acting ----------------------------------------------------------------------------------
     def execute(self, chunk: np.ndarray, *, allow_intervention: bool = True):
-        from lerobot_torl.rl.interfaces import ChunkOutcome
+        from lerobot_torl.rl.online.protocol import ChunkOutcome
 
         chunk = np.asarray(chunk, dtype=np.float64)
         if chunk.ndim != 2 or chunk.shape[1] != len(ACTION_NAMES):

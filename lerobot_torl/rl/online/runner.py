@@ -20,11 +20,9 @@ Output directory layout::
 from __future__ import annotations
 
 import copy
-import csv
 import logging
 import threading
 import time
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -32,35 +30,15 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_torl.figures import save_figure
-from lerobot_torl.rl.chunks import count_takeovers
+from lerobot_torl.rl.refiner.chunks import count_takeovers
 from lerobot_torl.rl.config import LearnerConfig, RefinerConfig, ScheduleConfig
-from lerobot_torl.rl.context import ReferenceQuery, stack_queries
-from lerobot_torl.rl.interfaces import ChunkEnv, ReferenceSide
-from lerobot_torl.rl.learner import Learner, policy_chunk
-from lerobot_torl.rl.replay import ChunkRecord, ChunkReplay
+from lerobot_torl.rl.refiner.context import ReferenceQuery, stack_queries
+from lerobot_torl.rl.online.episode_log import EPISODE_LOG, TRAINING_PHASES, EpisodeStats, append_episode, read_episode_log
+from lerobot_torl.rl.online.protocol import ChunkEnv, ReferenceSide
+from lerobot_torl.rl.refiner.learner import Learner, policy_chunk
+from lerobot_torl.rl.refiner.replay import ChunkRecord, ChunkReplay
 
 logger = logging.getLogger(__name__)
-
-TRAINING_PHASES = ("warmup", "online")
-EPISODE_COLUMNS = ("episode", "phase", "learner_step", "actor_version", "chunks", "steps", "human_steps", "human_step_ratio", "interventions", "intervention_free", "success", "wall_s", "failure")
-
-
-@dataclass
-class EpisodeStats:
-    episode: int
-    phase: str
-    learner_step: int
-    actor_version: int
-    chunks: int
-    steps: int
-    human_steps: int
-    human_step_ratio: float
-    interventions: int
-    intervention_free: bool
-    success: bool
-    wall_s: float
-    failure: str = ""  # the env's failure name at the end ("" on success, timeout without one, or unknown)
 
 
 class ActorSnapshot:
@@ -176,9 +154,8 @@ class OnlineRunner:
         else:
             self.learner = Learner(refiner, learner_cfg, device=device, seed=seed)
         self.snapshot = ActorSnapshot(self.learner.actor, self.learner.normalizer, self.learner.step_count)
-        self.stats: list[EpisodeStats] = self._read_episode_log()
-        if hasattr(self.env, "training_episodes"):  # sim envs: continue the sequence of training scenes
-            self.env.training_episodes = sum(s.phase in TRAINING_PHASES for s in self.stats)
+        self.stats: list[EpisodeStats] = read_episode_log(self.out) if (self.out / EPISODE_LOG).is_file() else []
+        self.env.training_episodes = sum(s.phase in TRAINING_PHASES for s in self.stats)
         if resume:
             # LeRobot's import sets logging to WARNING, so an INFO line never shows: a resuming user would see only a
             # progress bar starting part-way. tqdm.write keeps the line above any bar.
@@ -208,25 +185,9 @@ class OnlineRunner:
     def warmup_chunks(self) -> int:
         return len(self.replay) - self.online_chunks()
 
-    def _read_episode_log(self) -> list[EpisodeStats]:
-        path = self.out / "episodes.csv"
-        if not path.is_file():
-            return []
-        stats = read_episode_log(self.out)
-        if _csv_header(path) != list(EPISODE_COLUMNS):
-            _write_episode_log(path, stats)  # a log from an older version: rewrite it once with today's columns
-        return stats
-
     def _log_episode(self, stats: EpisodeStats) -> None:
         self.stats.append(stats)
-        path = self.out / "episodes.csv"
-        new = not path.exists()
-        self.out.mkdir(parents=True, exist_ok=True)
-        with path.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS)
-            if new:
-                writer.writeheader()
-            writer.writerow(asdict(stats))
+        append_episode(self.out, stats)
 
     # -- learner side --------------------------------------------------------------------------------
     def learner_step(self) -> dict[str, float]:
@@ -260,31 +221,27 @@ class OnlineRunner:
         return chunk[0].numpy()
 
     def run_episode(self, phase: str, *, use_actor: bool, allow_intervention: bool = True, store: bool = True, seed: int | None = None) -> EpisodeStats:
-        """One episode. Only chunks routed to the refiner (the env's ``in_window``, if it has one; else every
-        chunk) are its transitions: outside the window the reference chunk is executed and nothing is stored.
+        """One episode. Only chunks routed to the refiner (the env's ``in_window``) are its transitions: outside the window the reference chunk is executed and nothing is stored.
         The last chunk before a window exit is stored with ``segment_end``: it bootstraps onto the first
         out-of-window context like a time-limit cut, and is never a boundary (docs/online.md)."""
         start = time.perf_counter()
         episode = self.replay.next_episode_index
         dims = self.learner.refiner_cfg.dims
-        in_window = getattr(self.env, "in_window", None)
-        stage_index = getattr(self.env, "stage_index", None)
-        routed = lambda o: in_window(o) if in_window is not None else True  # noqa: E731
         obs = self.env.reset(seed=seed)
         self.reference.reset()
         query = self.reference.query(obs).validated(dims)  # an estimator-routed reference routes here
-        active = routed(obs)
+        active = self.env.in_window(obs)
         human_flags, chunks, success, stored = [], 0, False, 0
         version = self.snapshot.refresh() if use_actor else -1
         while True:
-            stage = stage_index(obs) if stage_index is not None else 0
+            stage = self.env.stage_index(obs)
             if use_actor:
                 version = self.snapshot.refresh()
             proposal = self._act(query, use_actor and active, explore=phase == "online")
             obs, outcome = self.env.execute(proposal, allow_intervention=allow_intervention)
             end = outcome.terminated or outcome.truncated
             next_query = None if outcome.terminated else self.reference.query(obs).validated(dims)
-            next_active = not end and routed(obs)
+            next_active = not end and self.env.in_window(obs)
             n = len(outcome.is_human)
             if store and active:
                 self.replay.add(
@@ -345,8 +302,7 @@ class OnlineRunner:
         """Count consecutive episodes that stored nothing; fail loudly instead of looping forever."""
         idle = 0 if stats.episode >= 0 else idle + 1
         if idle >= self.max_idle_episodes:
-            stage = getattr(self.env, "stage", "?")
-            raise RuntimeError(f"{idle} episodes in a row never entered the {stage} window, so nothing was stored; "
+            raise RuntimeError(f"{idle} episodes in a row never entered the {self.env.stage} window, so nothing was stored; "
                                "the reference does not reach the stage (check the reference checkpoint / --stage)")
         return idle
 
@@ -407,95 +363,8 @@ class OnlineRunner:
         results = []
         for seed in range(seed0, seed0 + episodes):
             # The reference samples its flow-matching noise from torch's global generator: seeding it per trial
-            # makes a trial's score depend on the policy and the scene only (it varied 0-2/30 between runs).
+            # makes a trial's score depend on the policy and the scene only, not on what ran before it.
             torch.manual_seed(seed)
             results.append(self.run_episode(phase, use_actor=use_actor, allow_intervention=False, store=False, seed=seed))
         successes = sum(r.success for r in results)
         return {"trials": episodes, "successes": successes, "success_rate": successes / max(episodes, 1)}
-
-
-def _stats_from_csv(row: dict[str, str]) -> EpisodeStats:
-    ints = ("episode", "learner_step", "actor_version", "chunks", "steps", "human_steps", "interventions")
-    floats = ("human_step_ratio", "wall_s")
-    kwargs: dict = {}
-    for k in EPISODE_COLUMNS:
-        v = row.get(k)
-        if v is None:  # a column added after the log was written keeps its default
-            continue
-        kwargs[k] = int(v) if k in ints else float(v) if k in floats else (v == "True") if k in ("intervention_free", "success") else v
-    return EpisodeStats(**kwargs)
-
-
-def plot_learning_curve(stats: list[EpisodeStats], path: str | Path, window: int = 20, title: str = "") -> Path:
-    """Rolling success rate and human-controlled step ratio over training episodes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    train = [s for s in stats if s.phase in TRAINING_PHASES]
-    x = np.arange(len(train))
-    roll = lambda v: np.convolve(v, np.ones(window) / window, mode="valid") if len(v) >= window else np.asarray(v, float)  # noqa: E731
-    fig, ax = plt.subplots(1, 4, figsize=(18, 3.5))
-    panels = (
-        (ax[0], "success", "success rate"),
-        (ax[1], "human_step_ratio", "human-controlled step ratio"),
-        (ax[2], "interventions", "interventions / episode"),
-        (ax[3], "intervention_free", "intervention-free episodes"),
-    )
-    for a, key, label in panels:
-        v = np.array([float(getattr(s, key)) for s in train])
-        a.plot(x[len(x) - len(roll(v)) :], roll(v))
-        warm = sum(s.phase == "warmup" for s in train)
-        a.axvline(warm, color="grey", linestyle="--", linewidth=0.8)
-        a.set_xlabel("training episode (dashed: end of warmup)")
-        a.set_ylabel(f"{label} (rolling {window})")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return save_figure(fig, path)
-
-
-def _csv_header(path: Path) -> list[str]:
-    with path.open(newline="") as fh:
-        return next(csv.reader(fh), [])
-
-
-def _write_episode_log(path: Path, stats: list[EpisodeStats]) -> None:
-    from lerobot_torl.data.io import atomic_path
-
-    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS)
-        writer.writeheader()
-        writer.writerows(asdict(s) for s in stats)
-
-
-def read_episode_log(run_dir: str | Path) -> list[EpisodeStats]:
-    """``episodes.csv`` of a ``torl-online`` run."""
-    path = Path(run_dir) / "episodes.csv"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} not found: not a torl-online output directory")
-    with path.open() as fh:
-        return [_stats_from_csv(row) for row in csv.DictReader(fh)]
-
-
-def plot_comparison(runs: dict[str, str | Path], path: str | Path, window: int = 20) -> Path:
-    """Rolling success rate and human-controlled step ratio of several runs (e.g. variants) on shared axes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
-    for name, run_dir in runs.items():
-        train = [s for s in read_episode_log(run_dir) if s.phase in TRAINING_PHASES]
-        for a, key in ((ax[0], "success"), (ax[1], "human_step_ratio")):
-            v = np.array([float(getattr(s, key)) for s in train])
-            r = np.convolve(v, np.ones(window) / window, mode="valid") if len(v) >= window else v
-            a.plot(np.arange(len(v) - len(r), len(v)), r, label=name)
-    ax[0].set_ylabel(f"success rate (rolling {window})")
-    ax[1].set_ylabel(f"human-controlled step ratio (rolling {window})")
-    for a in ax:
-        a.set_xlabel("training episode (warmup first)")
-        a.legend()
-    fig.tight_layout()
-    return save_figure(fig, path)

@@ -1,18 +1,20 @@
 """``torl-diagnose``: the paper's IC-critic diagnostics (Tables 6-9) on a chunk replay and checkpoints.
 
-    torl-diagnose --replay out/replay --checkpoint out/checkpoints/last \
-        --actor_checkpoints out/checkpoints/000010000 out/checkpoints/000020000 out/checkpoints/last
+    torl-diagnose --replay_path=out/replay --checkpoint_path=out/checkpoints/000030000 \
+        --actor_checkpoints='[out/checkpoints/000010000, out/checkpoints/000020000, out/checkpoints/000030000]' \
+        --episode_log=out --output_path=out/diagnose.json
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
+from dataclasses import dataclass, field
 
-from lerobot_torl.rl import diagnostics
-from lerobot_torl.rl.learner import Learner, load_actor
-from lerobot_torl.rl.replay import ChunkReplay
+from lerobot_torl.config_errors import ConfigError, check_dir, check_range, parse_or_exit
+from lerobot_torl.eval import diagnostics
+from lerobot_torl.rl.refiner.learner import Learner, load_actor
+from lerobot_torl.rl.refiner.replay import ChunkReplay
 
 
 def _fmt(v):
@@ -25,24 +27,44 @@ def _print_table(title: str, rows: list[tuple[str, object]]) -> None:
         print(f"| {k} | {_fmt(v)} |")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="torl-diagnose", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--replay", required=True, help="chunk replay directory (with manifest.json) written by torl-online")
-    p.add_argument("--checkpoint", required=True, help="final refiner checkpoint (its critics score every table)")
-    p.add_argument("--actor_checkpoints", nargs="*", default=[], help="actor checkpoints in training order for Table 8 (final critic as fixed scorer)")
-    p.add_argument("--last_episodes", type=int, nargs="*", default=[100, 50], help="Table 9 windows: statistics over the last N replay episodes")
-    p.add_argument("--episode_log", default=None, help="a torl-online output dir: also report Table 9 over its episodes.csv (whole episodes)")
-    p.add_argument("--out", default=None, help="write the report as JSON here")
-    return p
+@dataclass
+class TorlDiagnoseConfig:
+    # chunk replay directory (with manifest.json) written by torl-online
+    replay_path: str = ""
+    # final refiner checkpoint (its critics score every table)
+    checkpoint_path: str = ""
+    # actor checkpoints in training order for Table 8 (the final critic is the fixed scorer)
+    actor_checkpoints: list[str] = field(default_factory=list)
+    # Table 9 windows: statistics over the last N replay episodes
+    last_episodes: list[int] = field(default_factory=lambda: [100, 50])
+    # a torl-online output directory: also report Table 9 over its episodes.csv (whole episodes)
+    episode_log: str | None = None
+    # write the report as JSON here
+    output_path: str | None = None
+
+    def __post_init__(self) -> None:
+        for flag, value in (("--replay_path", self.replay_path), ("--checkpoint_path", self.checkpoint_path)):
+            if not value:
+                raise ConfigError(f"{flag} is required")
+        check_dir("--replay_path", self.replay_path)
+        check_dir("--checkpoint_path", self.checkpoint_path)
+        for path in self.actor_checkpoints:
+            check_dir("--actor_checkpoints", path)
+        for n in self.last_episodes:
+            check_range("--last_episodes", n, low=1)
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = build_parser().parse_args(argv)
-    replay = ChunkReplay.load(args.replay)
-    learner = Learner.from_checkpoint(args.checkpoint)
+    # A bad flag is one "error:" line and exit 2, before anything is read (config_errors.ConfigError).
+    return run(parse_or_exit(TorlDiagnoseConfig, args=argv, prog="torl-diagnose"))
+
+
+def run(args: TorlDiagnoseConfig) -> dict:
+    replay = ChunkReplay.load(args.replay_path)
+    learner = Learner.from_checkpoint(args.checkpoint_path)
     if learner.refiner_cfg.dims != replay.dims:
-        raise ValueError(f"--checkpoint dims {learner.refiner_cfg.dims} do not match --replay dims {replay.dims}")
-    report: dict = {"replay": str(args.replay), "checkpoint": str(args.checkpoint), "num_chunks": len(replay)}
+        raise ValueError(f"--checkpoint_path dims {learner.refiner_cfg.dims} do not match --replay_path dims {replay.dims}")
+    report: dict = {"replay": str(args.replay_path), "checkpoint": str(args.checkpoint_path), "num_chunks": len(replay)}
     report["table6"] = {"distribution": diagnostics.boundary_distribution(replay)}
     _print_table("Table 6 (left): boundary-context distribution", list(report["table6"]["distribution"].items()))
     if learner.refiner_cfg.use_ic_critic:
@@ -62,16 +84,16 @@ def main(argv: list[str] | None = None) -> dict:
     report["table9"]["all"] = diagnostics.intervention_statistics(replay)
     _print_table("Table 9: intervention statistics (replay episodes, steps inside the stored window)", [(f"{w} {k}", v) for w, d in report["table9"].items() for k, v in d.items()])
     if args.episode_log:
-        from lerobot_torl.rl.online import read_episode_log
+        from lerobot_torl.rl.online.episode_log import read_episode_log
 
         log = read_episode_log(args.episode_log)
         report["table9_episodes"] = {f"last_{n}": diagnostics.episode_log_statistics(log, n) for n in args.last_episodes}
         report["table9_episodes"]["all"] = diagnostics.episode_log_statistics(log)
         _print_table("Table 9: online episodes (episodes.csv, whole episodes)", [(f"{w} {k}", v) for w, d in report["table9_episodes"].items() for k, v in d.items()])
-    if args.out:
+    if args.output_path:
         from lerobot_torl.data.io import atomic_write_text
 
-        atomic_write_text(args.out, json.dumps(report, indent=1))
+        atomic_write_text(args.output_path, json.dumps(report, indent=1))
     return report
 
 

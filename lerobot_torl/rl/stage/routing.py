@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from lerobot_torl.rl.context import ReferenceQuery
+from lerobot_torl.rl.refiner.context import ReferenceQuery
 
 ROUTINGS = ("estimator", "ground_truth")
 # Said by torl-online's config check and by building the twin's env, whichever meets a routing-less config first.
@@ -43,8 +43,8 @@ class EstimatorRoutedReference:
 
 def make_stage_router(estimator_path: str, stage: str, z_vla_width: int, flag: str = "--estimator_path"):
     """``OnlineStageRouter`` for refining ``stage`` alone, with the estimator's own threshold and count."""
-    from lerobot_torl.rl.estimator import OnlineStageRouter, load_estimator
-    from lerobot_torl.rl.gate import RouteGate, default_route_map
+    from lerobot_torl.rl.stage.estimator import OnlineStageRouter, load_estimator
+    from lerobot_torl.rl.stage.gate import RouteGate, default_route_map
 
     estimator = load_estimator(estimator_path)
     est = estimator.cfg

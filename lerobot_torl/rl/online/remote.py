@@ -23,9 +23,10 @@ from safetensors.numpy import save as save_numpy
 from safetensors.torch import load as load_torch
 from safetensors.torch import save as save_torch
 
-from lerobot_torl.rl.context import CONTEXT_FIELDS, ReferenceQuery
-from lerobot_torl.rl.online import EpisodeStats, OnlineRunner
-from lerobot_torl.rl.replay import ChunkRecord
+from lerobot_torl.rl.refiner.context import CONTEXT_FIELDS, ReferenceQuery
+from lerobot_torl.rl.online.episode_log import EpisodeStats
+from lerobot_torl.rl.online.runner import OnlineRunner
+from lerobot_torl.rl.refiner.replay import ChunkRecord
 
 logger = logging.getLogger(__name__)
 WIRE_FORMAT = "torl-chunks-1"

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.context import ReferenceQuery
-from lerobot_torl.rl.replay import ChunkRecord, ChunkReplay
+from lerobot_torl.rl.refiner.context import ReferenceQuery
+from lerobot_torl.rl.refiner.replay import ChunkRecord, ChunkReplay
 
 
 def _query(rng: np.random.Generator, dims: ContextDims, progress: float) -> ReferenceQuery:

@@ -15,12 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_torl.data.schema import FPS
+from lerobot_torl.data.wrench import HISTORY_SPACING_S
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.context import ReferenceQuery
-from lerobot_torl.rl.interfaces import ChunkOutcome
+from lerobot_torl.rl.refiner.context import ReferenceQuery
+from lerobot_torl.rl.online.protocol import ChunkOutcome
 
 
-@dataclass
+@dataclass(frozen=True)
 class ToyLatchParams:
     stiffness: float = 10.0  # N per rad of commanded excess past the edge
     edge_nominal: float = 0.5
@@ -39,7 +41,8 @@ class ToyLatchEnv:
     def __init__(self, dims: ContextDims = ContextDims(z_vla=16), params: ToyLatchParams = ToyLatchParams(), seed: int = 0):
         self.dims, self.p = dims, params
         self.rng = np.random.default_rng(seed)
-        self.history_every = 4  # J samples spaced 0.2 s at 20 Hz, as the real wrench history
+        self.history_every = round(HISTORY_SPACING_S * FPS)  # control steps between history samples, as the real one
+        self.training_episodes = 0  # ChunkEnv protocol; the toy draws scenes from its own generator
 
     def reset(self, seed: int | None = None) -> dict:
         if seed is not None:
@@ -55,6 +58,12 @@ class ToyLatchEnv:
         self.human_left = 0
         self.wrench_log = [self._wrench()] * (self.dims.history * self.history_every)
         return self._obs()
+
+    def in_window(self, observation: dict) -> bool:
+        return True  # the whole toy episode is the press stage
+
+    def stage_index(self, observation: dict) -> int:
+        return 0
 
     def _force(self) -> float:
         return self.p.stiffness * max(0.0, self.cmd0 - self.edge)

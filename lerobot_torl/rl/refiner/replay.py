@@ -21,9 +21,9 @@ import numpy as np
 from safetensors.numpy import load_file, save_file
 
 from lerobot_torl.data.io import atomic_path, atomic_write_text
-from lerobot_torl.rl.chunks import ChunkLabels, label_chunks
+from lerobot_torl.rl.refiner.chunks import ChunkLabels, label_chunks
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.context import CONTEXT_FIELDS, ReferenceQuery, context_shapes
+from lerobot_torl.rl.refiner.context import CONTEXT_FIELDS, ReferenceQuery, context_shapes
 
 MANIFEST = "manifest.json"
 REPLAY_FORMAT = 1
@@ -50,11 +50,6 @@ def field_specs(dims: ContextDims) -> dict[str, tuple[tuple[int, ...], type]]:
         segment_end=((), np.uint8),  # 1: the last chunk before a window exit (ChunkRecord.segment_end)
     )
     return specs
-
-
-# Columns added after replays were first written: a shard without one reads as all zeros (what such a replay
-# meant: segment_end = 0, storing never stopped before the episode's end).
-OPTIONAL_COLUMNS = ("segment_end",)
 
 
 @dataclass
@@ -287,13 +282,11 @@ class ChunkReplay:
             if shard["start"] != expected_start:
                 raise ValueError(f"{manifest_path}: shard {shard['file']} starts at {shard['start']}, expected {expected_start}")
             tensors = load_file(str(directory / shard["file"]))
-            missing = sorted(set(replay.specs) - set(tensors) - set(OPTIONAL_COLUMNS))
+            missing = sorted(set(replay.specs) - set(tensors))
             if missing:
                 raise ValueError(f"{directory / shard['file']}: missing columns {missing}")
             rows = slice(shard["start"], shard["end"])
             for name in replay.specs:
-                if name not in tensors:  # an optional column the shard predates: the zeros already there
-                    continue
                 if tensors[name].shape[0] != shard["end"] - shard["start"]:
                     raise ValueError(f"{directory / shard['file']}: column {name} has {tensors[name].shape[0]} rows, expected {shard['end'] - shard['start']}")
                 replay._data[name][rows] = tensors[name]

@@ -14,7 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from lerobot_torl.rl.context import ReferenceQuery
+from lerobot_torl.rl.refiner.context import ReferenceQuery
 
 
 @dataclass
@@ -39,9 +39,20 @@ class ChunkOutcome:
 
 class ChunkEnv(Protocol):
     stage: str  # the refined stage this env's episodes cover (e.g. "latch_lock")
+    # Training episodes run before this process. The runner sets it when it resumes, so a sim continues its
+    # sequence of training scenes instead of replaying the first ones; a robot ignores it (the operator sets
+    # the scene).
+    training_episodes: int
 
     def reset(self, seed: int | None = None) -> Any:
         """Start an episode at the beginning of the stage window; returns the first observation."""
+
+    def in_window(self, observation: Any) -> bool:
+        """Whether the chunk queried at this observation is the refiner's (its stage window is open): only those
+        chunks are executed from the actor and stored."""
+
+    def stage_index(self, observation: Any) -> int:
+        """Index of the stage label at this observation, stored with the chunk (the replay's stage column)."""
 
     def execute(self, chunk: np.ndarray, *, allow_intervention: bool = True) -> tuple[Any, ChunkOutcome]:
         """Run one (K, 7) absolute chunk; returns the next observation and what happened."""

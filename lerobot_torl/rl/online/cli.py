@@ -10,7 +10,7 @@
 
 Exactly one side: ``--env.type=...`` (sim twin, toy task) or ``--robot.type=...`` + ``--teleop.type=...``
 (LeRobot's robot / teleoperator choice types, as in lerobot-record; the robot side is
-``lerobot_torl.rl.robot_adapter``).
+``lerobot_torl.rl.online.robot``).
 
 Network sizes come from ``configs/refiners/<stage>.yaml``; learner and schedule defaults are the paper's
 Table 5 (``configs/stage2.yaml``) and can be overridden (``--schedule.total_chunks=2000``).
@@ -37,7 +37,7 @@ from lerobot.teleoperators import TeleoperatorConfig  # noqa: E402
 
 from lerobot_torl.config_errors import ConfigError, check_choice, check_dir, check_dir_or_repo, check_range, parse_or_exit  # noqa: E402
 from lerobot_torl.data.io import atomic_write_text  # noqa: E402
-from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS  # noqa: E402
+from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS, FPS  # noqa: E402
 from lerobot_torl.rl.config import REFINED_STAGES, VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config  # noqa: E402
 
 
@@ -63,7 +63,7 @@ class ToyLatchEnvConfig(OnlineEnvConfig):
         check_range("--env.z_vla_dim", self.z_vla_dim, low=1)
 
     def build(self, stage: str):
-        from lerobot_torl.rl.toy_env import ToyLatchEnv, ToyReference
+        from lerobot_torl.rl.online.toy import ToyLatchEnv, ToyReference
 
         if stage != "latch_lock":
             raise ValueError(f"--env.type=toy_latch only has the latch_lock stage, got --stage={stage}")
@@ -83,9 +83,6 @@ class LatchboxEnvConfig(OnlineEnvConfig):
     task: str = "latch"
     image_height: int = 96  # camera images rendered for the reference (with reference_path)
     image_width: int = 128
-    # The supervisor's latch precursor alarms (envs/supervisor.py); false gives the supervisor of the runs
-    # documented before they existed, which took over only on force, misalignment, stalls and action jumps.
-    supervisor_latch_precursors: bool = True
     # Which chunks are the refiner's, in collection and in the scored trials: estimator = the stage estimator
     # at estimator_path + the route gate on every reference query, as the deployed torl policy routes;
     # ground_truth = the twin's stage label (diagnosis: it sees the true phase boundary, no deployed policy
@@ -101,7 +98,7 @@ class LatchboxEnvConfig(OnlineEnvConfig):
         check_dir("--env.token_encoder_path", self.token_encoder_path)
         check_dir("--env.estimator_path", self.estimator_path)
         if self.routing is not None:
-            from lerobot_torl.rl.routing import ROUTINGS
+            from lerobot_torl.rl.stage.routing import ROUTINGS
 
             check_choice("--env.routing", self.routing, ROUTINGS)
             if (self.routing == "estimator") != (self.estimator_path is not None):
@@ -117,7 +114,7 @@ class LatchboxEnvConfig(OnlineEnvConfig):
         return self.routing or ("estimator" if self.estimator_path else None)
 
     def build(self, stage: str):
-        from lerobot_torl.rl.sim_adapter import build_latchbox
+        from lerobot_torl.rl.online.sim import build_latchbox
 
         return build_latchbox(self, stage)
 
@@ -137,7 +134,7 @@ class TorlOnlineConfig:
     stage_window: str | None = None
     estimator_path: str | None = None  # robot: a torl-stage output directory
     stage_labels: list[str] = field(default_factory=lambda: list(DEFAULT_STAGE_LABELS))  # number key i -> label i
-    fps: int = 20  # robot control rate
+    fps: int = FPS  # robot control rate
     episode_time_s: float = 30.0  # robot: episode time limit (truncated, bootstrapped)
     operator_reset: bool = True  # robot: each episode starts after the operator took control and handed it back
     tare_s: float = 0.0  # robot: tare the pads for this long after connecting (nothing may touch them)
@@ -186,7 +183,7 @@ class TorlOnlineConfig:
                              "use --env.reference_path/--env.token_encoder_path")
         if isinstance(self.env, LatchboxEnvConfig) and self.env.resolved_routing() is None:
             # Checked here, not in LatchboxEnvConfig, so the config stays constructible in code; build() checks again.
-            from lerobot_torl.rl.routing import ROUTING_REQUIRED
+            from lerobot_torl.rl.stage.routing import ROUTING_REQUIRED
 
             raise ConfigError(ROUTING_REQUIRED)
         if self.stage_window not in (None, "episode", "keys", "estimator"):
@@ -211,7 +208,7 @@ class TorlOnlineConfig:
         """(ChunkEnv, ReferenceSide, ContextDims). The learner process of the two-process mode opens no robot."""
         if self.env is not None:
             return self.env.build(self.stage)
-        from lerobot_torl.rl.robot_adapter import build_robot
+        from lerobot_torl.rl.online.robot import build_robot
 
         return build_robot(self, self.stage, connect=self.mode != "learner")
 
@@ -219,7 +216,8 @@ class TorlOnlineConfig:
 def run(cfg: TorlOnlineConfig) -> dict:
     import torch
 
-    from lerobot_torl.rl.online import OnlineRunner, plot_learning_curve
+    from lerobot_torl.rl.online.episode_log import plot_learning_curve
+    from lerobot_torl.rl.online.runner import OnlineRunner
 
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
@@ -232,7 +230,7 @@ def run(cfg: TorlOnlineConfig) -> dict:
         refiner = dataclasses.replace(refiner, dims=dims)
         runner = OnlineRunner(env, reference, refiner, cfg.learner, cfg.schedule, cfg.output_dir, seed=cfg.seed, device=cfg.device, resume=cfg.resume or cfg.eval_only, wait_for_learner=cfg.wait_for_learner)
         if cfg.mode != "single":
-            from lerobot_torl.rl.remote import run_actor, serve_learner
+            from lerobot_torl.rl.online.remote import run_actor, serve_learner
 
             if cfg.mode == "learner":
                 serve_learner(runner, cfg.learner_port)

@@ -17,10 +17,10 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from lerobot_torl.data.io import staged_output
-from lerobot_torl.rl import losses
+from lerobot_torl.rl.refiner import losses
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
-from lerobot_torl.rl.context import CONTEXT_FIELDS, ContextNormalizer
-from lerobot_torl.rl.networks import Actor, Critics, ema_update
+from lerobot_torl.rl.refiner.context import CONTEXT_FIELDS, ContextNormalizer
+from lerobot_torl.rl.refiner.networks import Actor, Critics, ema_update
 
 CHECKPOINT_FORMAT = 1
 
@@ -189,9 +189,7 @@ class Learner:
         learner.load_weights(ckpt_dir)
         opt_tensors = load_file(str(ckpt_dir / "optimizer.safetensors"))
         for name, opt in (("actor_optimizer", learner.actor_optimizer), ("critic_optimizer", learner.critic_optimizer)):
-            # Checkpoints from before the fused optimiser say fused=None; the update rule is the same.
-            groups = [{**group, "fused": True, "foreach": None} for group in state["optimizer_param_groups"][name]]
-            opt.load_state_dict(_unflatten_optimizer(opt_tensors, groups, name))
+            opt.load_state_dict(_unflatten_optimizer(opt_tensors, state["optimizer_param_groups"][name], name))
         learner.step_count = state["step_count"]
         learner.critic_updates = state["critic_updates"]
         learner.actor_updates = state["actor_updates"]

@@ -1,7 +1,7 @@
 """``torl-online --robot.type=piper_pika --teleop.type=piper_pika_teleop``: the real rig as the online loop's
 ``ChunkEnv`` + ``ReferenceSide``.
 
-* ``PiperPikaChunkEnv`` (``lerobot_torl.robots.chunk_env``, torch-free) runs each chunk at 20 Hz, keeps the
+* ``PiperPikaChunkEnv`` (``lerobot_torl.rl.online.robot_env``, torch-free) runs each chunk at 20 Hz, keeps the
   0.2 s-spaced wrench history, takes interventions from the teleop's takeover toggle and the episode's
   verdict from the operator's keys.
 * ``TorlReferenceSide`` (the sim's adapter, unchanged) queries the trained ``torl_reference`` on the packed
@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.routing import EstimatorRoutedReference, make_stage_router
+from lerobot_torl.rl.stage.routing import EstimatorRoutedReference, make_stage_router
 
 logger = logging.getLogger(__name__)
 
@@ -43,7 +43,7 @@ def reference_image_shapes(policy) -> dict[str, tuple[int, int]]:
 
 def build_robot(cfg, stage: str, *, connect: bool = True):
     """(ChunkEnv, ReferenceSide, ContextDims) for ``--robot.type`` + ``--teleop.type`` (``TorlOnlineConfig``)."""
-    from lerobot_torl.rl.sim_adapter import TorlReferenceSide, token_encoder_width
+    from lerobot_torl.rl.reference import TorlReferenceSide, token_encoder_width
 
     if cfg.reference_path is None:
         raise ValueError("on a robot torl-online needs the trained reference: --reference_path=<torl_reference checkpoint> "
@@ -57,7 +57,7 @@ def build_robot(cfg, stage: str, *, connect: bool = True):
     from lerobot.robots import make_robot_from_config
     from lerobot.teleoperators import make_teleoperator_from_config
 
-    from lerobot_torl.robots.chunk_env import PiperPikaChunkEnv
+    from lerobot_torl.rl.online.robot_env import PiperPikaChunkEnv
 
     router = None
     labels = tuple(cfg.stage_labels)

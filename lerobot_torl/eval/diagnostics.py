@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from lerobot_torl.rl.chunks import count_takeovers
-from lerobot_torl.rl.learner import Learner, policy_chunk
-from lerobot_torl.rl.replay import ChunkReplay
+from lerobot_torl.rl.refiner.chunks import count_takeovers
+from lerobot_torl.rl.refiner.learner import Learner, policy_chunk
+from lerobot_torl.rl.refiner.replay import ChunkReplay
 
 
 def auc(positive_scores: np.ndarray, negative_scores: np.ndarray) -> float:

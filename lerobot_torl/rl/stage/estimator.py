@@ -122,7 +122,7 @@ def train_estimator(model: StageEstimator, samples: StageSamples, *, epochs: int
     from tqdm import tqdm
 
     if model.vla_proj is not None and samples.z_vla is None:
-        raise ValueError("estimator.use_vla_token is on but the samples carry no z_vla: build them from the reference (torl-stage --reference_path/--token_encoder_path, or a --features file with z_vla) or train with --no_vla_token")
+        raise ValueError("estimator.use_vla_token is on but the samples carry no z_vla: build them from the reference (torl-stage --policy.path/--token_encoder_path, or a --features_path file with z_vla) or train with --use_vla_token=false")
     model.fit_normalizer(samples)
     windows = make_windows(samples, model.cfg.window)
     labels = torch.as_tensor(windows["stage"], dtype=torch.long)

@@ -20,10 +20,10 @@ from lerobot.utils.constants import OBS_STATE
 
 from lerobot_torl.data.schema import WRENCH
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.context import stack_queries
-from lerobot_torl.rl.gate import BASE_ROUTE, RouteGate, default_route_map
-from lerobot_torl.rl.learner import load_actor, policy_chunk
-from lerobot_torl.rl.sim_adapter import TorlReferenceSide, WrenchHistory
+from lerobot_torl.rl.refiner.context import stack_queries
+from lerobot_torl.rl.stage.gate import BASE_ROUTE, RouteGate, default_route_map
+from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
+from lerobot_torl.rl.reference import TorlReferenceSide, WrenchHistory
 
 from .configuration_torl import TorlConfig
 
@@ -53,7 +53,7 @@ class TorlPolicy(PreTrainedPolicy):
         widths = {cfg.dims.z_vla for _, _, cfg in self.refiners.values()}
         self.estimator = None
         if config.estimator_path:
-            from lerobot_torl.rl.estimator import load_estimator
+            from lerobot_torl.rl.stage.estimator import load_estimator
 
             self.estimator = load_estimator(config.estimator_path).to(device)
             if self.estimator.cfg.use_vla_token:
@@ -88,7 +88,7 @@ class TorlPolicy(PreTrainedPolicy):
     def _router(self):
         if self.estimator is None:
             return None
-        from lerobot_torl.rl.estimator import OnlineStageRouter
+        from lerobot_torl.rl.stage.estimator import OnlineStageRouter
 
         gate = RouteGate(default_route_map(self.estimator.cfg.stage_labels, tuple(self.refiners)), self.estimator.cfg.confidence_threshold, self.estimator.cfg.consecutive_chunks)
         return OnlineStageRouter(self.estimator, gate)
