@@ -29,23 +29,34 @@ print(json.dumps({{"cli_s": cli_loaded - start, "plugin_s": done - cli_loaded, "
 
 
 def measure(cli: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", PROBE.format(cli=cli)], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE.format(cli=cli)], capture_output=True, text=True, check=True
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--clis", nargs="+", default=["record", "teleoperate", "replay", "calibrate", "train", "eval"])
+    parser.add_argument(
+        "--clis", nargs="+", default=["record", "teleoperate", "replay", "calibrate", "train", "eval"]
+    )
     args = parser.parse_args()
     print(f"{'CLI':<14} {'CLI import s':>12} {'plugin s (median)':>18} {'all runs':<34} lerobot.policies")
     for cli in args.clis:
         runs = [measure(cli) for _ in range(args.repeats)]
         plugin = [r["plugin_s"] for r in runs]
-        policies = ("already imported by the CLI" if runs[0]["had_policies"] else
-                    "imported by the plugin" if runs[0]["plugin_imported_policies"] else "not imported")
-        print(f"lerobot-{cli:<6} {statistics.median(r['cli_s'] for r in runs):>12.2f} {statistics.median(plugin):>18.3f} "
-              f"{' '.join(f'{p:.3f}' for p in plugin):<34} {policies}")
+        policies = (
+            "already imported by the CLI"
+            if runs[0]["had_policies"]
+            else "imported by the plugin"
+            if runs[0]["plugin_imported_policies"]
+            else "not imported"
+        )
+        print(
+            f"lerobot-{cli:<6} {statistics.median(r['cli_s'] for r in runs):>12.2f} {statistics.median(plugin):>18.3f} "
+            f"{' '.join(f'{p:.3f}' for p in plugin):<34} {policies}"
+        )
 
 
 if __name__ == "__main__":

@@ -25,8 +25,8 @@ import numpy as np
 import torch
 
 from lerobot_torl.rl.config import ContextDims, EstimatorConfig, LearnerConfig, load_refiner_config
-from lerobot_torl.rl.stage.estimator import StageEstimator
 from lerobot_torl.rl.refiner.learner import Learner, policy_chunk
+from lerobot_torl.rl.stage.estimator import StageEstimator
 
 # The synthetic replay is a test fixture (tests/helpers), not part of the package; the benchmark runs from the
 # repository, whose root is not on sys.path when a script under benchmarks/ is run.
@@ -42,7 +42,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--updates", type=int, default=20, help="learner steps per timed repeat")
-    p.add_argument("--threads", type=_ints, default=[1, 2], help="comma-separated torch thread counts (0 = default)")
+    p.add_argument(
+        "--threads", type=_ints, default=[1, 2], help="comma-separated torch thread counts (0 = default)"
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--variants", default="torl,rlt")
     p.add_argument("--precisions", default="fp32", help="comma-separated: fp32, bf16")
@@ -69,10 +71,15 @@ def main() -> None:
     for variant in args.variants.split(","):
         for precision in args.precisions.split(","):
             refiner = load_refiner_config("latch_lock", variant=variant, dims=dims)
-            learner = Learner(refiner, LearnerConfig(batch_size=256, bf16_matmul=precision == "bf16"), device=args.device)
+            learner = Learner(
+                refiner, LearnerConfig(batch_size=256, bf16_matmul=precision == "bf16"), device=args.device
+            )
             learner.normalizer.fit(fit)
             learners.setdefault(variant, learner)
-            params[variant] = {"actor": sum(p.numel() for p in learner.actor.parameters()), "critics": sum(p.numel() for p in learner.critics.parameters())}
+            params[variant] = {
+                "actor": sum(p.numel() for p in learner.actor.parameters()),
+                "critics": sum(p.numel() for p in learner.critics.parameters()),
+            }
             for threads in args.threads:
                 n = set_threads(threads)
                 for b in batches[:3]:
@@ -85,7 +92,10 @@ def main() -> None:
                         learner.step(b)
                     sync()
                     rates.append(len(batches) / (time.perf_counter() - t0))
-                updates[f"{variant}/{precision}/threads={n}"] = {"median": round(statistics.median(rates), 1), "runs": [round(r, 1) for r in rates]}
+                updates[f"{variant}/{precision}/threads={n}"] = {
+                    "median": round(statistics.median(rates), 1),
+                    "runs": [round(r, 1) for r in rates],
+                }
     set_threads(args.threads[0])
     learner = next(iter(learners.values()))  # latency of the first variant's actor
     estimator = StageEstimator(EstimatorConfig(dims=dims)).to(args.device).eval()
@@ -97,7 +107,10 @@ def main() -> None:
         torch.zeros(1, w, dtype=torch.bool, device=args.device),
     )
     query = replay.rows(np.array([0]))
-    ctx = {k: torch.as_tensor(query[k], dtype=torch.float32, device=args.device) for k in ("z_vla", "proprio", "wrench", "wrench_history", "a_ref", "w_ref")}
+    ctx = {
+        k: torch.as_tensor(query[k], dtype=torch.float32, device=args.device)
+        for k in ("z_vla", "proprio", "wrench", "wrench_history", "a_ref", "w_ref")
+    }
 
     def latency(fn) -> float:
         runs = []
@@ -115,7 +128,9 @@ def main() -> None:
 
     est_ms = latency(lambda: estimator.predict(*est_inputs))
     actor_ms = latency(lambda: policy_chunk(learner.actor, learner.normalizer, ctx))
-    both_ms = latency(lambda: (estimator.predict(*est_inputs), policy_chunk(learner.actor, learner.normalizer, ctx)))
+    both_ms = latency(
+        lambda: (estimator.predict(*est_inputs), policy_chunk(learner.actor, learner.normalizer, ctx))
+    )
     result = {
         "device": args.device,
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default"),

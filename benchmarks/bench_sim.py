@@ -21,8 +21,12 @@ CONTROL_DT = 0.05
 
 
 def steps_per_second(task: str, render: bool, steps: int, seed: int, image_size: tuple[int, int]) -> float:
-    env = LatchBoxEnv(task, obs_type="pixels_agent_pos" if render else "agent_pos", image_size=image_size,
-                      include_environment_state=True)
+    env = LatchBoxEnv(
+        task,
+        obs_type="pixels_agent_pos" if render else "agent_pos",
+        image_size=image_size,
+        include_environment_state=True,
+    )
     expert = ScriptedExpert(task, Imperfection.none())
     obs, _ = env.reset(seed=seed)
     expert.reset(seed)
@@ -43,18 +47,27 @@ def steps_per_second(task: str, render: bool, steps: int, seed: int, image_size:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--task", default="coffee_cup", choices=["coffee_cup", "latch", "egg", "full_task"])
-    parser.add_argument("--steps", type=int, default=200, help="env steps per run (default 200 = 10 s simulated)")
+    parser.add_argument(
+        "--steps", type=int, default=200, help="env steps per run (default 200 = 10 s simulated)"
+    )
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--image-size", type=int, nargs=2, default=[96, 128], metavar=("H", "W"))
     args = parser.parse_args()
     for render in (False, True):
-        rates = [steps_per_second(args.task, render, args.steps, seed, tuple(args.image_size)) for seed in range(args.runs)]
+        rates = [
+            steps_per_second(args.task, render, args.steps, seed, tuple(args.image_size))
+            for seed in range(args.runs)
+        ]
         rate = statistics.median(rates)
         label = f"3 cameras {args.image_size[0]}x{args.image_size[1]}" if render else "no rendering"
-        print(f"{args.task} {label:>22}: {rate:7.1f} steps/s  real-time factor {rate * CONTROL_DT:5.2f}x  "
-              f"(runs: {', '.join(f'{r:.1f}' for r in rates)})")
+        print(
+            f"{args.task} {label:>22}: {rate:7.1f} steps/s  real-time factor {rate * CONTROL_DT:5.2f}x  "
+            f"(runs: {', '.join(f'{r:.1f}' for r in rates)})"
+        )
 
 
 if __name__ == "__main__":

@@ -34,19 +34,25 @@ def outcome(info: dict) -> str:
 
 
 def measure(task: str, seeds: list[int]) -> dict[str, list[str]]:
-    env = LatchBoxEnv(task, obs_type="agent_pos", include_environment_state=True)  # realism + randomisation on
+    env = LatchBoxEnv(
+        task, obs_type="agent_pos", include_environment_state=True
+    )  # realism + randomisation on
     experts = {
         "expert": ScriptedExpert(task, Imperfection.none()),
         "oracle": ScriptedExpert(task, Imperfection.none(), force_feedback=False),
         "default": ScriptedExpert(task, Imperfection()),
     }
-    results = {name: [outcome(run_episode(env, expert, seed)) for seed in seeds] for name, expert in experts.items()}
+    results = {
+        name: [outcome(run_episode(env, expert, seed)) for seed in seeds] for name, expert in experts.items()
+    }
     env.close()
     return results
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--episodes", type=int, default=20, help="seeds per subtask (default 20)")
     parser.add_argument("--tasks", nargs="+", default=list(SUBTASKS), choices=SUBTASKS)
     parser.add_argument("--seed", type=int, default=FIRST_SEED, help=f"first seed (default {FIRST_SEED})")
@@ -60,19 +66,32 @@ def main() -> None:
         decided = [s for s, e, o in zip(seeds, r["expert"], r["oracle"]) if e == "success" and o != "success"]
         failures = Counter(o for o in r["oracle"] if o != "success")
         default_failures = Counter(o for o in r["default"] if o != "success")
-        rows.append((task, sum(o == "success" for o in r["expert"]), sum(o == "success" for o in r["oracle"]),
-                     len(decided), sum(o == "success" for o in r["default"]), failures, default_failures))
+        rows.append(
+            (
+                task,
+                sum(o == "success" for o in r["expert"]),
+                sum(o == "success" for o in r["oracle"]),
+                len(decided),
+                sum(o == "success" for o in r["default"]),
+                failures,
+                default_failures,
+            )
+        )
         print(f"{task}: {time.perf_counter() - start:.0f} s; touch-decided seeds {decided}", flush=True)
         for s, e, o, d in zip(seeds, r["expert"], r["oracle"], r["default"]):
             print(f"  seed {s}: expert {e}, oracle {o}, default {d}")
     print(f"\nseeds {seeds[0]}-{seeds[-1]}, sensor realism and randomisation on")
-    print("| subtask | expert (force servo) | oracle (open loop) | expert wins, oracle fails | default expert | "
-          "oracle failures | default expert failures |")
+    print(
+        "| subtask | expert (force servo) | oracle (open loop) | expert wins, oracle fails | default expert | "
+        "oracle failures | default expert failures |"
+    )
     print("|---|---|---|---|---|---|---|")
     for task, expert, oracle, decided, default, failures, default_failures in rows:
         names = ", ".join(f"{name} x{count}" for name, count in failures.most_common()) or "-"
         default_names = ", ".join(f"{name} x{count}" for name, count in default_failures.most_common()) or "-"
-        print(f"| {task} | {expert}/{n} | {oracle}/{n} | {decided}/{n} | {default}/{n} | {names} | {default_names} |")
+        print(
+            f"| {task} | {expert}/{n} | {oracle}/{n} | {decided}/{n} | {default}/{n} | {names} | {default_names} |"
+        )
 
 
 if __name__ == "__main__":

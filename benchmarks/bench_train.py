@@ -58,8 +58,13 @@ def build(train_flags: list[str]):
 def cached_batches(cfg, dataset, preprocessor, count: int) -> list[dict]:
     import torch
 
-    loader = torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, shuffle=True, num_workers=0,
-                                         generator=torch.Generator().manual_seed(0))
+    loader = torch.utils.data.DataLoader(
+        dataset,
+        batch_size=cfg.batch_size,
+        shuffle=True,
+        num_workers=0,
+        generator=torch.Generator().manual_seed(0),
+    )
     batches = []
     for batch in loader:
         for key in dataset.meta.camera_keys:
@@ -104,9 +109,15 @@ def profile_table(cfg, policy, optimizer, batches, rows: int) -> str:
 def lerobot_train_run(train_flags: list[str], steps: int, log_freq: int) -> dict[str, float]:
     """Run the real CLI; per-step medians of its logged updt_s/data_s and wall time after the first window."""
     with tempfile.TemporaryDirectory(prefix="bench_train_") as out:
-        cmd = [str(Path(sys.executable).with_name("lerobot-train")), *train_flags, f"--steps={steps}",
-               f"--log_freq={log_freq}", f"--save_freq={steps + 1}", "--save_checkpoint=false",
-               f"--output_dir={out}/run"]
+        cmd = [
+            str(Path(sys.executable).with_name("lerobot-train")),
+            *train_flags,
+            f"--steps={steps}",
+            f"--log_freq={log_freq}",
+            f"--save_freq={steps + 1}",
+            "--save_checkpoint=false",
+            f"--output_dir={out}/run",
+        ]
         env = dict(os.environ, WANDB_MODE="disabled")
         process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         windows, text = [], []
@@ -119,30 +130,49 @@ def lerobot_train_run(train_flags: list[str], steps: int, log_freq: int) -> dict
             raise SystemExit(f"lerobot-train failed (rc {process.returncode}):\n{''.join(text[-30:])}")
     (t0, s0, _, _), (t1, s1, _, _) = windows[0], windows[-1]
     later = windows[1:]
-    return {"wall_step_s": (t1 - t0) / (s1 - s0), "updt_s": statistics.median(w[2] for w in later),
-            "data_s": statistics.median(w[3] for w in later)}
+    return {
+        "wall_step_s": (t1 - t0) / (s1 - s0),
+        "updt_s": statistics.median(w[2] for w in later),
+        "data_s": statistics.median(w[3] for w in later),
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=60, help="lerobot-train steps per run (default %(default)s)")
-    parser.add_argument("--log-freq", type=int, default=10, help="lerobot-train --log_freq (default %(default)s)")
-    parser.add_argument("--compute-steps", type=int, default=30, help="timed pure-compute steps (default %(default)s)")
-    parser.add_argument("--repeats", type=int, default=3, help="alternating repeats, medians printed (default %(default)s)")
-    parser.add_argument("--profile", type=int, default=0, metavar="ROWS", help="print the top ROWS ops of a step")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--steps", type=int, default=60, help="lerobot-train steps per run (default %(default)s)"
+    )
+    parser.add_argument(
+        "--log-freq", type=int, default=10, help="lerobot-train --log_freq (default %(default)s)"
+    )
+    parser.add_argument(
+        "--compute-steps", type=int, default=30, help="timed pure-compute steps (default %(default)s)"
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="alternating repeats, medians printed (default %(default)s)"
+    )
+    parser.add_argument(
+        "--profile", type=int, default=0, metavar="ROWS", help="print the top ROWS ops of a step"
+    )
     parser.add_argument("train_flags", nargs=argparse.REMAINDER, help="lerobot-train flags, after --")
     args = parser.parse_args(argv)
     flags = [f for f in args.train_flags if f != "--"]
     if not any(f.startswith("--dataset.root") or f.startswith("--dataset.repo_id") for f in flags):
-        parser.error("give the lerobot-train flags after --, at least --dataset.repo_id/--dataset.root and --policy.*")
+        parser.error(
+            "give the lerobot-train flags after --, at least --dataset.repo_id/--dataset.root and --policy.*"
+        )
 
     import torch
 
     cfg, dataset, policy, preprocessor, optimizer = build(flags)
     batches = cached_batches(cfg, dataset, preprocessor, count=8)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs, batch {cfg.batch_size}, "
-          f"{dataset.num_frames} frames, {sum(p.numel() for p in policy.parameters() if p.requires_grad) / 1e6:.2f} M "
-          f"trainable params, cameras {list(dataset.meta.camera_keys)} ({'video' if dataset.meta.video_keys else 'image'})")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs, batch {cfg.batch_size}, "
+        f"{dataset.num_frames} frames, {sum(p.numel() for p in policy.parameters() if p.requires_grad) / 1e6:.2f} M "
+        f"trainable params, cameras {list(dataset.meta.camera_keys)} ({'video' if dataset.meta.video_keys else 'image'})"
+    )
     if args.profile:
         print(profile_table(cfg, policy, optimizer, batches, args.profile))
     compute, cli = [], []
@@ -153,12 +183,18 @@ def main(argv: list[str] | None = None) -> None:
     wall = statistics.median(run["wall_step_s"] for run in cli)
     train_rate = cfg.batch_size / wall
     print(f"\n{'':28}{'samples/s':>10}{'s/step':>9}{'updt_s':>9}{'data_s':>9}   runs (samples/s)")
-    print(f"{'pure compute':28}{pure:10.1f}{cfg.batch_size / pure:9.3f}{'':>9}{'':>9}   "
-          + ", ".join(f"{r:.1f}" for r in compute))
-    print(f"{'lerobot-train (wall)':28}{train_rate:10.1f}{wall:9.3f}"
-          f"{statistics.median(r['updt_s'] for r in cli):9.3f}{statistics.median(r['data_s'] for r in cli):9.3f}   "
-          + ", ".join(f"{cfg.batch_size / r['wall_step_s']:.1f}" for r in cli))
-    print(f"lerobot-train / pure compute: {train_rate / pure:.2f} (median step times of {args.repeats} alternating repeats)")
+    print(
+        f"{'pure compute':28}{pure:10.1f}{cfg.batch_size / pure:9.3f}{'':>9}{'':>9}   "
+        + ", ".join(f"{r:.1f}" for r in compute)
+    )
+    print(
+        f"{'lerobot-train (wall)':28}{train_rate:10.1f}{wall:9.3f}"
+        f"{statistics.median(r['updt_s'] for r in cli):9.3f}{statistics.median(r['data_s'] for r in cli):9.3f}   "
+        + ", ".join(f"{cfg.batch_size / r['wall_step_s']:.1f}" for r in cli)
+    )
+    print(
+        f"lerobot-train / pure compute: {train_rate / pure:.2f} (median step times of {args.repeats} alternating repeats)"
+    )
 
 
 if __name__ == "__main__":

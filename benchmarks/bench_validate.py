@@ -42,11 +42,15 @@ def build(root: Path, episodes: int, frames: int) -> None:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--frames", type=int, default=400)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--keep", type=Path, default=None, help="build (or reuse) the dataset here instead of a temp dir")
+    parser.add_argument(
+        "--keep", type=Path, default=None, help="build (or reuse) the dataset here instead of a temp dir"
+    )
     args = parser.parse_args()
 
     from dataset_tools.validate import validate
@@ -62,9 +66,13 @@ def main() -> int:
             start = time.perf_counter()
             report = validate(root)
             times.append(time.perf_counter() - start)
-        print(f"validate: {report.episodes} episodes, {report.frames} frames, {len(report.problems)} problem(s)")
-        print(f"validate time over {args.repeats} runs: median {statistics.median(times):.3f} s "
-              f"(min {min(times):.3f}, max {max(times):.3f}); target < 5 s")
+        print(
+            f"validate: {report.episodes} episodes, {report.frames} frames, {len(report.problems)} problem(s)"
+        )
+        print(
+            f"validate time over {args.repeats} runs: median {statistics.median(times):.3f} s "
+            f"(min {min(times):.3f}, max {max(times):.3f}); target < 5 s"
+        )
     return 0
 
 

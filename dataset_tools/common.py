@@ -9,7 +9,9 @@ from lerobot_torl.data.io import DatasetError
 
 
 def lerobot_home() -> Path:
-    return Path(os.environ.get("HF_LEROBOT_HOME", Path(os.environ.get("HF_HOME", "~/.cache/huggingface")) / "lerobot")).expanduser()
+    return Path(
+        os.environ.get("HF_LEROBOT_HOME", Path(os.environ.get("HF_HOME", "~/.cache/huggingface")) / "lerobot")
+    ).expanduser()
 
 
 def resolve_dataset(path_or_repo: str, download: bool = True) -> Path:
@@ -23,16 +25,22 @@ def resolve_dataset(path_or_repo: str, download: bool = True) -> Path:
     if path.exists():
         return path
     if path_or_repo.count("/") != 1 or path_or_repo.startswith(("/", ".", "~")):
-        raise DatasetError(f"{path_or_repo}: no such directory (and not a Hub repo id of the form owner/name)")
+        raise DatasetError(
+            f"{path_or_repo}: no such directory (and not a Hub repo id of the form owner/name)"
+        )
     local = lerobot_home() / path_or_repo
     if local.exists():
         return local
     if not download or os.environ.get("HF_HUB_OFFLINE") == "1":
-        raise DatasetError(f"{path_or_repo}: not found locally ({local}) and the Hub is offline (HF_HUB_OFFLINE=1)")
+        raise DatasetError(
+            f"{path_or_repo}: not found locally ({local}) and the Hub is offline (HF_HUB_OFFLINE=1)"
+        )
     from huggingface_hub import snapshot_download
 
     try:
-        snapshot_download(path_or_repo, repo_type="dataset", local_dir=local, allow_patterns=["meta/**", "data/**"])
+        snapshot_download(
+            path_or_repo, repo_type="dataset", local_dir=local, allow_patterns=["meta/**", "data/**"]
+        )
     except Exception as exc:  # noqa: BLE001 - hub errors come in many types; the message says what failed
         raise DatasetError(f"{path_or_repo}: could not download from the Hub ({exc})") from exc
     return local

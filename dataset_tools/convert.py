@@ -33,7 +33,9 @@ def converted_features(src_features: dict, stage_labels: tuple[str, ...]) -> dic
             cameras.append(camera)
     image_shapes = {tuple(src_features[schema.image_key(c)]["shape"]) for c in cameras}
     if len(image_shapes) > 1:
-        raise DatasetError(f"cameras have different image shapes {sorted(image_shapes)}; the schema expects one")
+        raise DatasetError(
+            f"cameras have different image shapes {sorted(image_shapes)}; the schema expects one"
+        )
     options = schema.SchemaOptions(
         cameras=tuple(c for c in schema.CAMERAS if c in cameras),
         image_shape=image_shapes.pop() if image_shapes else (96, 128, 3),
@@ -48,7 +50,9 @@ def converted_features(src_features: dict, stage_labels: tuple[str, ...]) -> dic
     return features
 
 
-def from_state(src: str | Path, out: str | Path, stage_labels=schema.DEFAULT_STAGE_LABELS, overwrite: bool = False) -> Path:
+def from_state(
+    src: str | Path, out: str | Path, stage_labels=schema.DEFAULT_STAGE_LABELS, overwrite: bool = False
+) -> Path:
     src, out = Path(src).resolve(), Path(out).resolve()
     if src == out:
         raise DatasetError(f"--out must differ from the input ({src}): from-state never modifies its input")
@@ -67,7 +71,9 @@ def from_state(src: str | Path, out: str | Path, stage_labels=schema.DEFAULT_STA
             f"{list(schema.STATE_NAMES)} and the wrench names {list(schema.WRENCH_NAMES)} (missing {missing})"
         )
     if schema.WRENCH in features:
-        raise DatasetError(f"{src}: already has '{schema.WRENCH}'; it is in the project schema, nothing to convert")
+        raise DatasetError(
+            f"{src}: already has '{schema.WRENCH}'; it is in the project schema, nothing to convert"
+        )
     state_cols = [names.index(n) for n in schema.STATE_NAMES]
     wrench_cols = [names.index(n) for n in schema.WRENCH_NAMES]
     new_features = converted_features(features, tuple(stage_labels))
@@ -80,8 +86,10 @@ def from_state(src: str | Path, out: str | Path, stage_labels=schema.DEFAULT_STA
         merged = column_numpy(table, schema.STATE, path=path, expected=declared)
         n = table.num_rows
         if merged.shape != (n, len(names)):
-            raise DatasetError(f"{path}: column {schema.STATE}: rows have shape {merged.shape[1:]}, but its "
-                               f"{len(names)} names in meta/info.json need ({len(names)},)")
+            raise DatasetError(
+                f"{path}: column {schema.STATE}: rows have shape {merged.shape[1:]}, but its "
+                f"{len(names)} names in meta/info.json need ({len(names)},)"
+            )
         table = set_column(table, schema.STATE, vector_array(merged[:, state_cols]))
         table = set_column(table, schema.WRENCH, vector_array(merged[:, wrench_cols]))
         human = np.zeros(n, np.float32)
@@ -112,5 +120,7 @@ def _episode_lengths(root: Path) -> dict[int, int]:
     lengths = {}
     for path in sorted((root / "meta" / "episodes").glob("**/*.parquet")):
         table = pq.read_table(path, columns=["episode_index", "length"])
-        lengths.update(zip(table.column("episode_index").to_pylist(), table.column("length").to_pylist(), strict=True))
+        lengths.update(
+            zip(table.column("episode_index").to_pylist(), table.column("length").to_pylist(), strict=True)
+        )
     return lengths

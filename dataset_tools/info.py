@@ -9,11 +9,12 @@ import numpy as np
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import load_columns, read_info
 
-
 # What each robot_type the project writes is, so `info` never shows a sim recording as real-rig data.
-ROBOT_TYPES = {"piper_pika": "real rig: AgileX Piper + Pika gripper + tactile pads",
-               "piper_pika_sim": "MuJoCo sim twin of the rig, torl-sim record",
-               "piper_pika_fake_rig": "fake rig, no hardware: a dry run, not robot data"}
+ROBOT_TYPES = {
+    "piper_pika": "real rig: AgileX Piper + Pika gripper + tactile pads",
+    "piper_pika_sim": "MuJoCo sim twin of the rig, torl-sim record",
+    "piper_pika_fake_rig": "fake rig, no hardware: a dry run, not robot data",
+}
 
 
 def robot_description(robot_type: str | None) -> str:
@@ -26,7 +27,9 @@ def robot_description(robot_type: str | None) -> str:
 def dataset_summary(root: str | Path) -> dict:
     info = read_info(root)
     features = info["features"]
-    wanted = [k for k in ("episode_index", schema.WRENCH, schema.IS_INTERVENTION, schema.STAGE) if k in features]
+    wanted = [
+        k for k in ("episode_index", schema.WRENCH, schema.IS_INTERVENTION, schema.STAGE) if k in features
+    ]
     cols = load_columns(root, wanted)
     n = len(cols["index"])
     summary = {
@@ -37,7 +40,8 @@ def dataset_summary(root: str | Path) -> dict:
         "robot_type": info.get("robot_type"),
         "cameras": {
             k.removeprefix(schema.IMAGE_PREFIX): f"{v['dtype']} {tuple(v['shape'])}"
-            for k, v in features.items() if k.startswith(schema.IMAGE_PREFIX)
+            for k, v in features.items()
+            if k.startswith(schema.IMAGE_PREFIX)
         },
         "taxels": all(schema.tactile_key(p) in features for p in schema.PADS),
     }
@@ -52,7 +56,8 @@ def dataset_summary(root: str | Path) -> dict:
         labels = features[schema.STAGE].get(schema.LABELS_KEY) or []
         values, counts = np.unique(cols[schema.STAGE].reshape(n), return_counts=True)
         summary["stage_histogram"] = {
-            (labels[v] if 0 <= v < len(labels) else f"<invalid {v}>"): int(c) for v, c in zip(values, counts, strict=True)
+            (labels[v] if 0 <= v < len(labels) else f"<invalid {v}>"): int(c)
+            for v, c in zip(values, counts, strict=True)
         }
     return summary
 
@@ -68,10 +73,16 @@ def format_summary(s: dict) -> str:
         lines.append(f"human steps  {100 * s['intervention_ratio']:.1f}% of frames")
     if "stage_histogram" in s:
         total = max(sum(s["stage_histogram"].values()), 1)
-        lines.append("stages       " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in s["stage_histogram"].items()))
+        lines.append(
+            "stages       "
+            + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in s["stage_histogram"].items())
+        )
     if "wrench_range" in s:
         lines.append("wrench range (min .. max)")
         for pad in schema.PADS:
-            parts = [f"{axis} {s['wrench_range'][f'{pad}.{axis}'][0]:+.2f}..{s['wrench_range'][f'{pad}.{axis}'][1]:+.2f}" for axis in schema.WRENCH_AXES]
+            parts = [
+                f"{axis} {s['wrench_range'][f'{pad}.{axis}'][0]:+.2f}..{s['wrench_range'][f'{pad}.{axis}'][1]:+.2f}"
+                for axis in schema.WRENCH_AXES
+            ]
             lines.append(f"  {pad:<6} " + "  ".join(parts))
     return "\n".join(lines)

@@ -70,19 +70,31 @@ def check_ranges(ranges: list[StageRange], lengths: dict[int, int]) -> None:
     by_episode: dict[int, list[StageRange]] = {}
     for r in ranges:
         if r.episode not in lengths:
-            raise DatasetError(f"{r.source}: episode {r.episode} is not in the dataset (episodes {min(lengths)}..{max(lengths)})")
+            raise DatasetError(
+                f"{r.source}: episode {r.episode} is not in the dataset (episodes {min(lengths)}..{max(lengths)})"
+            )
         if r.end > lengths[r.episode]:
-            raise DatasetError(f"{r.source}: range [{r.start}, {r.end}) exceeds episode {r.episode}'s {lengths[r.episode]} frames")
+            raise DatasetError(
+                f"{r.source}: range [{r.start}, {r.end}) exceeds episode {r.episode}'s {lengths[r.episode]} frames"
+            )
         by_episode.setdefault(r.episode, []).append(r)
     for episode, rs in by_episode.items():
         rs.sort(key=lambda r: r.start)
         for a, b in zip(rs, rs[1:]):
             if b.start < a.end:
-                raise DatasetError(f"{b.source}: range [{b.start}, {b.end}) overlaps {a.source} [{a.start}, {a.end}) in episode {episode}")
+                raise DatasetError(
+                    f"{b.source}: range [{b.start}, {b.end}) overlaps {a.source} [{a.start}, {a.end}) in episode {episode}"
+                )
 
 
-def label_stages(root: str | Path, ranges_path: str | Path, out: str | Path | None = None,
-                 labels: tuple[str, ...] | None = None, default: str = "base", overwrite: bool = False) -> Path:
+def label_stages(
+    root: str | Path,
+    ranges_path: str | Path,
+    out: str | Path | None = None,
+    labels: tuple[str, ...] | None = None,
+    default: str = "base",
+    overwrite: bool = False,
+) -> Path:
     from dataset_tools.convert import _episode_lengths
 
     root = Path(root).resolve()
@@ -90,8 +102,14 @@ def label_stages(root: str | Path, ranges_path: str | Path, out: str | Path | No
     info = read_info(root)
     features = {k: dict(v) for k, v in info["features"].items()}
     if schema.STAGE not in features:
-        raise DatasetError(f"{root}: no '{schema.STAGE}' column; convert it first (`torl-dataset from-state`)")
-    labels = tuple(labels) if labels else tuple(features[schema.STAGE].get(schema.LABELS_KEY) or schema.DEFAULT_STAGE_LABELS)
+        raise DatasetError(
+            f"{root}: no '{schema.STAGE}' column; convert it first (`torl-dataset from-state`)"
+        )
+    labels = (
+        tuple(labels)
+        if labels
+        else tuple(features[schema.STAGE].get(schema.LABELS_KEY) or schema.DEFAULT_STAGE_LABELS)
+    )
     if default not in labels:
         raise DatasetError(f"--default '{default}' is not one of the stage labels {list(labels)}")
     features[schema.STAGE][schema.LABELS_KEY] = list(labels)

@@ -29,7 +29,7 @@ def _spans(mask: np.ndarray) -> list[tuple[int, int]]:
 
 def peak_force_frame(wrench: np.ndarray) -> int:
     """Frame (row of the episode) where the two pads' force magnitudes sum highest."""
-    forces = [np.linalg.norm(wrench[:, 6 * k: 6 * k + 3], axis=1) for k in range(len(schema.PADS))]
+    forces = [np.linalg.norm(wrench[:, 6 * k : 6 * k + 3], axis=1) for k in range(len(schema.PADS))]
     return int(np.argmax(np.sum(forces, axis=0)))
 
 
@@ -53,7 +53,9 @@ def plot_episode(root: str | Path, episode: int, out: str | Path, frame: int | N
     rows = cols["episode_index"].reshape(-1) == episode
     if not rows.any():
         episodes = np.unique(cols["episode_index"])
-        raise DatasetError(f"{root}: episode {episode} not found (episodes {episodes.min()}..{episodes.max()})")
+        raise DatasetError(
+            f"{root}: episode {episode} not found (episodes {episodes.min()}..{episodes.max()})"
+        )
     t = cols["timestamp"].reshape(-1)[rows]
     wrench = cols[schema.WRENCH].reshape(len(rows), -1)[rows]
     action = cols[schema.ACTION].reshape(len(rows), -1)[rows]
@@ -70,16 +72,40 @@ def plot_episode(root: str | Path, episode: int, out: str | Path, frame: int | N
         index = cols["index"].reshape(-1)[rows][frame]
         taxel_cols = load_columns(root, taxel_keys)
         at = np.flatnonzero(taxel_cols["index"].reshape(-1) == index)[0]
-        taxels = {p: taxel_cols[k][at].reshape(schema.TAXEL_SHAPE) for p, k in zip(schema.PADS, taxel_keys, strict=True)}
+        taxels = {
+            p: taxel_cols[k][at].reshape(schema.TAXEL_SHAPE)
+            for p, k in zip(schema.PADS, taxel_keys, strict=True)
+        }
 
     fig = plt.figure(figsize=(12, 15))
-    grid = GridSpec(9, 2, figure=fig, height_ratios=[0.22, 1, 1, 1, 1, 1, 0.6, 0.25, 1.5], hspace=0.3, wspace=0.25,
-                    left=0.08, right=0.83, top=0.95, bottom=0.04)
+    grid = GridSpec(
+        9,
+        2,
+        figure=fig,
+        height_ratios=[0.22, 1, 1, 1, 1, 1, 0.6, 0.25, 1.5],
+        hspace=0.3,
+        wspace=0.25,
+        left=0.08,
+        right=0.83,
+        top=0.95,
+        bottom=0.04,
+    )
     band = fig.add_subplot(grid[0, :])
     traces = [fig.add_subplot(grid[1, :], sharex=band)]
     traces += [fig.add_subplot(grid[i, :], sharex=band) for i in range(2, 7)]
-    legend = {"loc": "upper left", "bbox_to_anchor": (1.005, 1.0), "fontsize": 8, "frameon": False, "borderaxespad": 0}
-    panels = [("left", 0, "force [N]"), ("left", 3, "torque [N·m]"), ("right", 0, "force [N]"), ("right", 3, "torque [N·m]")]
+    legend = {
+        "loc": "upper left",
+        "bbox_to_anchor": (1.005, 1.0),
+        "fontsize": 8,
+        "frameon": False,
+        "borderaxespad": 0,
+    }
+    panels = [
+        ("left", 0, "force [N]"),
+        ("left", 3, "torque [N·m]"),
+        ("right", 0, "force [N]"),
+        ("right", 3, "torque [N·m]"),
+    ]
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / info["fps"]
     for ax, (pad, offset, unit) in zip(traces[:4], panels, strict=True):
         base = schema.PADS.index(pad) * 6 + offset
@@ -106,8 +132,11 @@ def plot_episode(root: str | Path, episode: int, out: str | Path, frame: int | N
             band.axvspan(t[a], t[b - 1] + dt, color=SOURCE_COLOURS[value], lw=0)
     band.set_xlim(t[0], t[-1] + dt)
     plt.setp(band.get_xticklabels(), visible=False)
-    band.legend([plt.Rectangle((0, 0), 1, 1, color=SOURCE_COLOURS[v]) for v in (False, True)],
-                ["policy", "human"] if human is not None else ["policy (no control-source column)", "human"], **legend)
+    band.legend(
+        [plt.Rectangle((0, 0), 1, 1, color=SOURCE_COLOURS[v]) for v in (False, True)],
+        ["policy", "human"] if human is not None else ["policy (no control-source column)", "human"],
+        **legend,
+    )
     switches = t[1:][np.diff(source.astype(np.int8)) != 0] if len(t) > 1 else []
     used_stages = set()
     for ax in traces:
@@ -115,7 +144,14 @@ def plot_episode(root: str | Path, episode: int, out: str | Path, frame: int | N
             for value in np.unique(stage):
                 for a, b in _spans(stage == value):
                     if value != 0:
-                        ax.axvspan(t[a], t[b - 1] + dt, color=STAGE_COLOURS[int(value) % len(STAGE_COLOURS)], alpha=0.8, lw=0, zorder=0)
+                        ax.axvspan(
+                            t[a],
+                            t[b - 1] + dt,
+                            color=STAGE_COLOURS[int(value) % len(STAGE_COLOURS)],
+                            alpha=0.8,
+                            lw=0,
+                            zorder=0,
+                        )
                         used_stages.add(int(value))
         for s in switches:
             ax.axvline(s, color=SOURCE_COLOURS[True], ls="--", lw=0.8, zorder=0.5)
@@ -123,22 +159,40 @@ def plot_episode(root: str | Path, episode: int, out: str | Path, frame: int | N
         ax.grid(alpha=0.3)
         if ax is not traces[-1]:
             plt.setp(ax.get_xticklabels(), visible=False)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[v % len(STAGE_COLOURS)]) for v in sorted(used_stages)]
+    handles = [
+        plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[v % len(STAGE_COLOURS)]) for v in sorted(used_stages)
+    ]
     names = [f"stage {labels[v] if v < len(labels) else v}" for v in sorted(used_stages)]
     if len(switches):
         handles.append(plt.Line2D([], [], color=SOURCE_COLOURS[True], ls="--"))
         names.append("control switch")
     handles.append(plt.Line2D([], [], color="black", ls=":"))
     names.append(f"taxel frame ({frame})")
-    fig.legend(handles, names, loc="upper center", bbox_to_anchor=(0.455, 0.985), ncol=len(names), fontsize=9, frameon=False)
+    fig.legend(
+        handles,
+        names,
+        loc="upper center",
+        bbox_to_anchor=(0.455, 0.985),
+        ncol=len(names),
+        fontsize=9,
+        frameon=False,
+    )
 
     heat_axes = [fig.add_subplot(grid[8, k]) for k in range(len(schema.PADS))]
-    when = f"frame {frame}, t = {t[frame]:.2f} s" + (", peak force" if frame == peak_force_frame(wrench) else "")
+    when = f"frame {frame}, t = {t[frame]:.2f} s" + (
+        ", peak force" if frame == peak_force_frame(wrench) else ""
+    )
     if taxels is None:
         for ax in heat_axes:
             ax.set_axis_off()
-        heat_axes[0].text(0.5, 0.5, f"no taxel columns in this dataset (record with --taxels); {when}", ha="center",
-                          va="center", transform=heat_axes[0].transAxes)
+        heat_axes[0].text(
+            0.5,
+            0.5,
+            f"no taxel columns in this dataset (record with --taxels); {when}",
+            ha="center",
+            va="center",
+            transform=heat_axes[0].transAxes,
+        )
     else:
         vmax = max(float(max(np.abs(v[..., 2]).max() for v in taxels.values())), 1e-6)
         for ax, pad in zip(heat_axes, schema.PADS, strict=True):

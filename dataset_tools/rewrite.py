@@ -20,7 +20,9 @@ from lerobot_torl.data.io import check_table_shapes, column_to_numpy, data_files
 TableTransform = Callable[["pa.Table", Path], "pa.Table"]  # noqa: F821 - pyarrow imported lazily
 
 
-def rewrite_dataset(src: Path, out: Path, new_features: dict, transform: TableTransform, overwrite: bool = False) -> None:
+def rewrite_dataset(
+    src: Path, out: Path, new_features: dict, transform: TableTransform, overwrite: bool = False
+) -> None:
     """Write ``src`` with every data file passed through ``transform(table, path)`` to ``out``.
 
     ``out == src`` edits in place (still via a staged copy and an atomic swap).
@@ -59,7 +61,9 @@ def _jsonable_features(info: dict) -> dict:
     return info
 
 
-def column_numpy(table, name: str, path: Path | None = None, expected: tuple[int, ...] | None = None) -> np.ndarray:
+def column_numpy(
+    table, name: str, path: Path | None = None, expected: tuple[int, ...] | None = None
+) -> np.ndarray:
     """A numeric column of an arrow table as (N,) or (N, *shape); every row checked (``expected``: its shape)."""
     return column_to_numpy(table.column(name), name=name, path=path, expected=expected)
 

@@ -20,7 +20,8 @@ INDEX_COLUMNS = ("index", "episode_index", "frame_index", "timestamp", "task_ind
 
 def numeric_features(features: dict) -> dict[str, dict]:
     return {
-        k: v for k, v in features.items()
+        k: v
+        for k, v in features.items()
         if v.get("dtype") not in schema.NON_NUMERIC_DTYPES and k not in INDEX_COLUMNS
     }
 
@@ -39,7 +40,9 @@ def compute_stats(root: str | Path) -> tuple[dict[int, dict], dict]:
         data = {}
         for key, ft in features.items():
             values = cols[key][rows]
-            data[key] = values.reshape(len(values), *ft["shape"]) if values.ndim > 1 else values.reshape(-1, 1)
+            data[key] = (
+                values.reshape(len(values), *ft["shape"]) if values.ndim > 1 else values.reshape(-1, 1)
+            )
         per_episode[int(ep)] = compute_episode_stats(data, features)
     return per_episode, aggregate_stats(list(per_episode.values()))
 
@@ -60,7 +63,11 @@ def write_stats(root: str | Path, per_episode: dict[int, dict], aggregated: dict
     for files in sorted((root / "meta" / "episodes").glob("**/*.parquet")):
         table = pq.read_table(files)
         recomputed_keys = set(aggregated)
-        keep = [c for c in table.column_names if not (c.startswith("stats/") and c.split("/")[1] in recomputed_keys)]
+        keep = [
+            c
+            for c in table.column_names
+            if not (c.startswith("stats/") and c.split("/")[1] in recomputed_keys)
+        ]
         table = table.select(keep)
         eps = table.column("episode_index").to_pylist()
         for key in sorted(recomputed_keys):

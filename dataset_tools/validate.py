@@ -97,12 +97,18 @@ class _Checker:
         if self._counts[key] <= self.max_per_check:
             self.problems.append(Problem(check, message, **where))
 
-    def add_rows(self, check: str, column: str, bad: np.ndarray, episode: np.ndarray, frame: np.ndarray, what: str) -> None:
+    def add_rows(
+        self, check: str, column: str, bad: np.ndarray, episode: np.ndarray, frame: np.ndarray, what: str
+    ) -> None:
         rows = np.flatnonzero(bad)
         for r in rows[: self.max_per_check]:
             self.add(check, what, column=column, episode=int(episode[r]), frame=int(frame[r]))
         if len(rows) > self.max_per_check:
-            self.problems.append(Problem(check, f"{len(rows) - self.max_per_check} more frame(s) with this problem", column=column))
+            self.problems.append(
+                Problem(
+                    check, f"{len(rows) - self.max_per_check} more frame(s) with this problem", column=column
+                )
+            )
 
     @staticmethod
     def _locate(path: Path, row: int | None) -> dict:
@@ -113,7 +119,10 @@ class _Checker:
             return {}
         try:
             table = pq.read_table(path, columns=["episode_index", "frame_index"])
-            return {"episode": int(table.column("episode_index")[row].as_py()), "frame": int(table.column("frame_index")[row].as_py())}
+            return {
+                "episode": int(table.column("episode_index")[row].as_py()),
+                "frame": int(table.column("frame_index")[row].as_py()),
+            }
         except Exception:  # noqa: BLE001 - the location is a courtesy; the problem is reported either way
             return {}
 
@@ -123,13 +132,27 @@ class _Checker:
         for key, want in expected.items():
             got = features.get(key)
             if got is None:
-                self.add("missing_column", f"required by the schema ({want['dtype']} {tuple(want['shape'])})", column=key)
+                self.add(
+                    "missing_column",
+                    f"required by the schema ({want['dtype']} {tuple(want['shape'])})",
+                    column=key,
+                )
                 continue
-            if got.get("dtype") != want["dtype"] and not (key.startswith(schema.IMAGE_PREFIX) and got.get("dtype") in ("image", "video")):
+            if got.get("dtype") != want["dtype"] and not (
+                key.startswith(schema.IMAGE_PREFIX) and got.get("dtype") in ("image", "video")
+            ):
                 self.add("dtype", f"dtype {got.get('dtype')}, expected {want['dtype']}", column=key)
-            if tuple(got.get("shape", ())) != tuple(want["shape"]) and not key.startswith(schema.IMAGE_PREFIX):
-                self.add("shape", f"shape {tuple(got.get('shape', ()))}, expected {tuple(want['shape'])}", column=key)
-            if key in (schema.STATE, schema.WRENCH, schema.ACTION) and list(got.get("names") or []) != list(want["names"]):
+            if tuple(got.get("shape", ())) != tuple(want["shape"]) and not key.startswith(
+                schema.IMAGE_PREFIX
+            ):
+                self.add(
+                    "shape",
+                    f"shape {tuple(got.get('shape', ()))}, expected {tuple(want['shape'])}",
+                    column=key,
+                )
+            if key in (schema.STATE, schema.WRENCH, schema.ACTION) and list(got.get("names") or []) != list(
+                want["names"]
+            ):
                 self.add("names", f"names {got.get('names')}, expected {want['names']}", column=key)
         first_camera = None
         for key in features:
@@ -140,24 +163,44 @@ class _Checker:
                 if len(shape) != 3 or shape[2] != 3:
                     self.add("shape", f"image shape {shape}, expected (H, W, 3)", column=key)
                 elif first_camera is not None and shape != first_camera[1]:
-                    self.add("shape", f"image shape {shape}, but {first_camera[0]} has {first_camera[1]}; the schema "
-                                      "expects one image shape for every camera", column=key)
+                    self.add(
+                        "shape",
+                        f"image shape {shape}, but {first_camera[0]} has {first_camera[1]}; the schema "
+                        "expects one image shape for every camera",
+                        column=key,
+                    )
                 elif features[key].get("dtype") == "video" and None not in stored and stored != shape:
-                    self.add("shape", f"videos are encoded as (H, W, C) = {stored} (features['{key}']['info']), "
-                                      f"meta/info.json declares {shape}", column=key)
+                    self.add(
+                        "shape",
+                        f"videos are encoded as (H, W, C) = {stored} (features['{key}']['info']), "
+                        f"meta/info.json declares {shape}",
+                        column=key,
+                    )
                 if first_camera is None and len(shape) == 3:
                     first_camera = (key, shape)
             if key not in expected and key not in LEROBOT_INDEX_COLUMNS:
-                hint = f"; known cameras are {list(schema.CAMERAS)}" if key.startswith(schema.IMAGE_PREFIX) else ""
+                hint = (
+                    f"; known cameras are {list(schema.CAMERAS)}"
+                    if key.startswith(schema.IMAGE_PREFIX)
+                    else ""
+                )
                 self.add("extra_column", f"not part of the schema{hint}", column=key)
         tactile = [schema.tactile_key(p) for p in schema.PADS]
         if any(k in features for k in tactile) and not all(k in features for k in tactile):
-            self.add("missing_column", "raw taxels must be given for both pads or neither", column=next(k for k in tactile if k not in features))
+            self.add(
+                "missing_column",
+                "raw taxels must be given for both pads or neither",
+                column=next(k for k in tactile if k not in features),
+            )
         stage = features.get(schema.STAGE)
         if stage is not None:
             labels = stage.get(schema.LABELS_KEY)
             if not labels or not isinstance(labels, list):
-                self.add("stage_labels", f"no stage label names in meta/info.json features['{schema.STAGE}']['{schema.LABELS_KEY}']", column=schema.STAGE)
+                self.add(
+                    "stage_labels",
+                    f"no stage label names in meta/info.json features['{schema.STAGE}']['{schema.LABELS_KEY}']",
+                    column=schema.STAGE,
+                )
             elif len(set(labels)) != len(labels):
                 self.add("stage_labels", f"stage label names are not unique: {labels}", column=schema.STAGE)
 
@@ -185,7 +228,11 @@ class _Checker:
                     continue
                 value = np.asarray(entry[stat], dtype=np.float64)
                 if value.shape != want:
-                    self.add("stats", f"'{stat}' has shape {value.shape}, expected {want} (the column's shape)", column=key)
+                    self.add(
+                        "stats",
+                        f"'{stat}' has shape {value.shape}, expected {want} (the column's shape)",
+                        column=key,
+                    )
                 elif not np.all(np.isfinite(value)):
                     self.add("stats", f"'{stat}' is not finite", column=key)
 
@@ -199,8 +246,13 @@ class _Checker:
             self.add("unreadable_file", reason.removeprefix(f"{path}: "), file=str(path))
 
         def bad_shape(path: Path, column: str, error: ColumnShapeError) -> None:
-            self.add("shape", str(error).removeprefix(f"{path}: column {column}: "), column=column, file=str(path),
-                     **self._locate(path, error.row))
+            self.add(
+                "shape",
+                str(error).removeprefix(f"{path}: column {column}: "),
+                column=column,
+                file=str(path),
+                **self._locate(path, error.row),
+            )
 
         try:
             cols = load_columns(self.root, numeric, on_unreadable=unreadable, on_bad_column=bad_shape)
@@ -226,28 +278,50 @@ class _Checker:
                 flat = values.reshape(n, -1)
                 bad = ~np.isfinite(flat).all(axis=1)
                 if bad.any():
-                    self.add_rows("non_finite", key, bad, episode, frame, "NaN or Inf value (expected finite numbers)")
+                    self.add_rows(
+                        "non_finite", key, bad, episode, frame, "NaN or Inf value (expected finite numbers)"
+                    )
 
         if schema.WRENCH in cols and cols[schema.WRENCH].shape[1:] == (schema.WRENCH_DIM,):
             w = cols[schema.WRENCH].reshape(n, 2, 6)
-            force_bad = np.nan_to_num(np.abs(w[:, :, :3]), nan=0.0).max(axis=(1, 2)) > schema.WRENCH_OUTLIER_FORCE_N
-            torque_bad = np.nan_to_num(np.abs(w[:, :, 3:]), nan=0.0).max(axis=(1, 2)) > schema.WRENCH_OUTLIER_TORQUE_NM
+            force_bad = (
+                np.nan_to_num(np.abs(w[:, :, :3]), nan=0.0).max(axis=(1, 2)) > schema.WRENCH_OUTLIER_FORCE_N
+            )
+            torque_bad = (
+                np.nan_to_num(np.abs(w[:, :, 3:]), nan=0.0).max(axis=(1, 2)) > schema.WRENCH_OUTLIER_TORQUE_NM
+            )
             self.add_rows(
-                "wrench_outlier", schema.WRENCH, force_bad | torque_bad, episode, frame,
+                "wrench_outlier",
+                schema.WRENCH,
+                force_bad | torque_bad,
+                episode,
+                frame,
                 f"|force| > {schema.WRENCH_OUTLIER_FORCE_N} N or |torque| > {schema.WRENCH_OUTLIER_TORQUE_NM} N*m "
                 "(check units: N and N*m expected)",
             )
         if schema.IS_INTERVENTION in cols:
             src = cols[schema.IS_INTERVENTION].reshape(n)
             bad = ~np.isin(src, (0.0, 1.0))
-            self.add_rows("control_source", schema.IS_INTERVENTION, bad, episode, frame,
-                          "value not in {0.0 (policy), 1.0 (human)}")
+            self.add_rows(
+                "control_source",
+                schema.IS_INTERVENTION,
+                bad,
+                episode,
+                frame,
+                "value not in {0.0 (policy), 1.0 (human)}",
+            )
         labels = (features.get(schema.STAGE) or {}).get(schema.LABELS_KEY)
         if schema.STAGE in cols and labels:
             stage = cols[schema.STAGE].reshape(n)
             bad = (stage < 0) | (stage >= len(labels))
-            self.add_rows("stage_labels", schema.STAGE, bad, episode, frame,
-                          f"stage value outside 0..{len(labels) - 1} ({', '.join(labels)})")
+            self.add_rows(
+                "stage_labels",
+                schema.STAGE,
+                bad,
+                episode,
+                frame,
+                f"stage value outside 0..{len(labels) - 1} ({', '.join(labels)})",
+            )
 
         self.check_time(cols, n, episode, frame, float(info["fps"]))
         self.check_stored_images(features)
@@ -260,7 +334,9 @@ class _Checker:
         import pyarrow.parquet as pq
         from PIL import Image
 
-        keys = [k for k, v in features.items() if k.startswith(schema.IMAGE_PREFIX) and v.get("dtype") == "image"]
+        keys = [
+            k for k, v in features.items() if k.startswith(schema.IMAGE_PREFIX) and v.get("dtype") == "image"
+        ]
         if not keys:
             return
         for path in data_files(self.root):  # check_data read them already, so there is at least one
@@ -280,11 +356,24 @@ class _Checker:
                         with Image.open(io.BytesIO(data)) as image:  # reads the header only, no decode
                             found = (image.height, image.width, len(image.getbands()))
                     except Exception as exc:  # noqa: BLE001 - PIL raises several types for broken images
-                        self.add("image", f"unreadable image ({exc})", column=key, file=str(path), episode=episode[row], frame=frame[row])
+                        self.add(
+                            "image",
+                            f"unreadable image ({exc})",
+                            column=key,
+                            file=str(path),
+                            episode=episode[row],
+                            frame=frame[row],
+                        )
                         continue
                     if found != want:
-                        self.add("shape", f"image has (H, W, C) = {found}, meta/info.json declares {want}",
-                                 column=key, file=str(path), episode=episode[row], frame=frame[row])
+                        self.add(
+                            "shape",
+                            f"image has (H, W, C) = {found}, meta/info.json declares {want}",
+                            column=key,
+                            file=str(path),
+                            episode=episode[row],
+                            frame=frame[row],
+                        )
 
     def check_time(self, cols: dict, n: int, episode: np.ndarray, frame: np.ndarray, fps: float) -> None:
         if "timestamp" not in cols:
@@ -293,14 +382,32 @@ class _Checker:
         same = episode[1:] == episode[:-1]
         dt = np.diff(ts)
         backwards = np.r_[False, same & (dt <= 0)]
-        self.add_rows("timestamps", "timestamp", backwards, episode, frame,
-                      "timestamp does not increase within the episode (expected strictly increasing)")
+        self.add_rows(
+            "timestamps",
+            "timestamp",
+            backwards,
+            episode,
+            frame,
+            "timestamp does not increase within the episode (expected strictly increasing)",
+        )
         spacing_bad = np.r_[False, same & (dt > 0) & (np.abs(dt - 1.0 / fps) > 0.25 / fps)]
-        self.add_rows("timestamps", "timestamp", spacing_bad, episode, frame,
-                      f"timestamp step differs from 1/fps = {1.0 / fps:.4f} s by more than 25%")
+        self.add_rows(
+            "timestamps",
+            "timestamp",
+            spacing_bad,
+            episode,
+            frame,
+            f"timestamp step differs from 1/fps = {1.0 / fps:.4f} s by more than 25%",
+        )
         gap = np.r_[frame[0] != 0, np.where(same, frame[1:] != frame[:-1] + 1, frame[1:] != 0)]
-        self.add_rows("frame_index", "frame_index", gap, episode, frame,
-                      "frame_index is not contiguous from 0 within the episode")
+        self.add_rows(
+            "frame_index",
+            "frame_index",
+            gap,
+            episode,
+            frame,
+            "frame_index is not contiguous from 0 within the episode",
+        )
 
     def check_episodes(self, info: dict, counted_frames: int, counted_episodes: int) -> None:
         import pyarrow.parquet as pq
@@ -316,7 +423,9 @@ class _Checker:
             except Exception as exc:  # noqa: BLE001
                 self.add("unreadable_file", f"unreadable episode metadata ({exc})", file=str(path))
                 continue
-            for ep, length in zip(table.column("episode_index").to_pylist(), table.column("length").to_pylist(), strict=True):
+            for ep, length in zip(
+                table.column("episode_index").to_pylist(), table.column("length").to_pylist(), strict=True
+            ):
                 lengths[int(ep)] = int(length)
         try:
             cols = load_columns(self.root, ["episode_index"], on_unreadable=lambda *_: None)
@@ -333,9 +442,15 @@ class _Checker:
         for ep in sorted(set(counted) - set(lengths)):
             self.add("episode_length", "frames in data/ but no entry in meta/episodes", episode=ep)
         if info.get("total_frames") is not None and int(info["total_frames"]) != counted_frames:
-            self.add("episode_length", f"meta/info.json total_frames={info['total_frames']}, data has {counted_frames}")
+            self.add(
+                "episode_length",
+                f"meta/info.json total_frames={info['total_frames']}, data has {counted_frames}",
+            )
         if info.get("total_episodes") is not None and int(info["total_episodes"]) != counted_episodes:
-            self.add("episode_length", f"meta/info.json total_episodes={info['total_episodes']}, data has {counted_episodes}")
+            self.add(
+                "episode_length",
+                f"meta/info.json total_episodes={info['total_episodes']}, data has {counted_episodes}",
+            )
 
 
 def validate(root: str | Path, expect_fps: float | None = None, max_per_check: int = 10) -> ValidationReport:

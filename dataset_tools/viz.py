@@ -16,7 +16,9 @@ import numpy as np
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import DatasetError, read_info
 
-INSTALL_HINT = "torl-dataset viz needs rerun-sdk: pip install 'lerobot_policy_torl[viz]' (it pulls lerobot[viz])"
+INSTALL_HINT = (
+    "torl-dataset viz needs rerun-sdk: pip install 'lerobot_policy_torl[viz]' (it pulls lerobot[viz])"
+)
 
 
 def _require_rerun():
@@ -40,14 +42,23 @@ def blueprint(rrb, camera_keys: list[str], has_taxels: bool):
     views = [rrb.Spatial2DView(origin=key, name=key) for key in camera_keys]
     views += [rrb.TimeSeriesView(origin=f"wrench/{pad}", name=f"{pad} wrench") for pad in schema.PADS]
     if has_taxels:
-        views += [rrb.Spatial2DView(origin=f"tactile/{pad}/normal", name=f"{pad} taxels fz") for pad in schema.PADS]
-    views += [rrb.TimeSeriesView(origin="action", name="action"), rrb.TimeSeriesView(origin="state", name="state"),
-              rrb.TimeSeriesView(origin="stage", name="stage / control source", contents=["stage/index", "control_source/human"]),
-              rrb.TextLogView(origin="events", name="stage and control changes")]
+        views += [
+            rrb.Spatial2DView(origin=f"tactile/{pad}/normal", name=f"{pad} taxels fz") for pad in schema.PADS
+        ]
+    views += [
+        rrb.TimeSeriesView(origin="action", name="action"),
+        rrb.TimeSeriesView(origin="state", name="state"),
+        rrb.TimeSeriesView(
+            origin="stage", name="stage / control source", contents=["stage/index", "control_source/human"]
+        ),
+        rrb.TextLogView(origin="events", name="stage and control changes"),
+    ]
     return rrb.Blueprint(rrb.Grid(*views))
 
 
-def visualize_episode(root: str | Path, episode: int, save: str | Path | None = None, spawn: bool = True) -> Path | None:
+def visualize_episode(
+    root: str | Path, episode: int, save: str | Path | None = None, spawn: bool = True
+) -> Path | None:
     """Log ``episode`` to rerun; with ``save`` write an .rrd file (temp name, then rename) instead of a viewer."""
     rr, rrb = _require_rerun()
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -57,14 +68,19 @@ def visualize_episode(root: str | Path, episode: int, save: str | Path | None = 
     info = read_info(root)
     features = info["features"]
     if episode < 0 or episode >= int(info.get("total_episodes", 0)):
-        raise DatasetError(f"{root}: episode {episode} not found (episodes 0..{int(info.get('total_episodes', 0)) - 1})")
+        raise DatasetError(
+            f"{root}: episode {episode} not found (episodes 0..{int(info.get('total_episodes', 0)) - 1})"
+        )
     # pyav: the viewer decodes with FFmpeg's Python bindings, not torchcodec (which needs the system FFmpeg).
     dataset = LeRobotDataset(f"local/{root.name}", root=root, episodes=[episode], video_backend="pyav")
     camera_keys = list(dataset.meta.camera_keys)
     taxel_keys = {pad: schema.tactile_key(pad) for pad in schema.PADS if schema.tactile_key(pad) in features}
     labels = features.get(schema.STAGE, {}).get(schema.LABELS_KEY) or []
-    rr.init(f"{dataset.repo_id}/episode_{episode}", spawn=spawn and save is None,
-            default_blueprint=blueprint(rrb, camera_keys, bool(taxel_keys)))
+    rr.init(
+        f"{dataset.repo_id}/episode_{episode}",
+        spawn=spawn and save is None,
+        default_blueprint=blueprint(rrb, camera_keys, bool(taxel_keys)),
+    )
     recording = None
     if save is not None:
         save = Path(save)

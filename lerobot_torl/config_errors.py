@@ -34,7 +34,15 @@ def check_choice(flag: str, value, choices: Sequence) -> None:
         raise ConfigError(f"{flag}={value!r} is not one of {list(choices)}")
 
 
-def check_range(flag: str, value, low=None, high=None, low_open: bool = False, high_open: bool = False, allow_none: bool = False) -> None:
+def check_range(
+    flag: str,
+    value,
+    low=None,
+    high=None,
+    low_open: bool = False,
+    high_open: bool = False,
+    allow_none: bool = False,
+) -> None:
     """``value`` within [low, high] (``*_open``: excluding that end); ``None`` passes only with ``allow_none``."""
     if value is None and allow_none:
         return
@@ -71,12 +79,16 @@ def check_dir_or_repo(flag: str, value: str | None) -> None:
     if path.is_dir():
         return
     if path.exists():
-        raise ConfigError(f"{flag}={value!r} is a file; expected a checkpoint directory or a Hub repo id (owner/name)")
+        raise ConfigError(
+            f"{flag}={value!r} is a file; expected a checkpoint directory or a Hub repo id (owner/name)"
+        )
     first = value.split("/", 1)[0]
     if _REPO_ID.match(value) and "/" in value and not Path(first).is_dir():
         return
-    raise ConfigError(f"{flag}={value!r}: no such directory ({path.resolve()}); give an existing checkpoint directory "
-                      "(e.g. .../checkpoints/last/pretrained_model) or a Hub repo id (owner/name)")
+    raise ConfigError(
+        f"{flag}={value!r}: no such directory ({path.resolve()}); give an existing checkpoint directory "
+        "(e.g. .../checkpoints/last/pretrained_model) or a Hub repo id (owner/name)"
+    )
 
 
 def parse_or_exit(config_class: type[T], args: Sequence[str] | None = None, prog: str | None = None) -> T:
@@ -90,8 +102,9 @@ def parse_or_exit(config_class: type[T], args: Sequence[str] | None = None, prog
         raise SystemExit(2) from None
 
 
-def parse_command_or_exit(config_class: type[T], commands: Sequence[str], args: Sequence[str] | None = None,
-                          prog: str = "") -> tuple[str, T]:
+def parse_command_or_exit(
+    config_class: type[T], commands: Sequence[str], args: Sequence[str] | None = None, prog: str = ""
+) -> tuple[str, T]:
     """``<prog> <command> --flag=value ...``: the first argument picks the command, the flags after it are one draccus
     config (``parse_or_exit``). ``-h``/``--help`` alone prints the commands; a missing or unknown command is one
     ``error:`` line and exit 2."""

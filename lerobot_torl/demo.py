@@ -67,7 +67,9 @@ class Preset:
     online_variants: tuple[str, ...]
     trials: int  # protocol trials per task and method (the paper uses 30)
     policy_chunk: int = 50  # H
-    policy_n_action_steps: int = 10  # K during training (lerobot-train logs and checkpoints); RECIPE_EXECUTION scores
+    policy_n_action_steps: int = (
+        10  # K during training (lerobot-train logs and checkpoints); RECIPE_EXECUTION scores
+    )
     # How torl-online routes the refiner: the stage estimator + gate (as deployed), or the twin's stage label
     # where the preset's estimator is too briefly trained to be confident (quick: 2 epochs; pipeline check only).
     online_routing: str = "estimator"
@@ -77,16 +79,43 @@ PRESETS = {
     # Sized for <= 45 minutes on the 2-core CPU box from the shipped references: the learner runs ~11
     # updates/s, the sim with three cameras ~30 ms per step; --from-scratch adds the ladder's training runs
     # (~40 min per 8000-step reference, docs/reference.md).
-    "default": Preset("default", episodes_per_task=12, recipe_episodes=60, recipe_steps=8000, batch_size=8,
-                      token_encoder_steps=300, stage_epochs=30, online_warmup_chunks=100, online_warmup_updates=600,
-                      online_total_chunks=300, online_variants=("torl", "no_ic_critic", "rlt"), trials=10),
-    "quick": Preset("quick", episodes_per_task=1, recipe_episodes=1, recipe_steps=6, batch_size=2,
-                    token_encoder_steps=4, stage_epochs=2, online_warmup_chunks=4, online_warmup_updates=8,
-                    online_total_chunks=8, online_variants=("torl",), trials=1, policy_chunk=20,
-                    online_routing="ground_truth"),
+    "default": Preset(
+        "default",
+        episodes_per_task=12,
+        recipe_episodes=60,
+        recipe_steps=8000,
+        batch_size=8,
+        token_encoder_steps=300,
+        stage_epochs=30,
+        online_warmup_chunks=100,
+        online_warmup_updates=600,
+        online_total_chunks=300,
+        online_variants=("torl", "no_ic_critic", "rlt"),
+        trials=10,
+    ),
+    "quick": Preset(
+        "quick",
+        episodes_per_task=1,
+        recipe_episodes=1,
+        recipe_steps=6,
+        batch_size=2,
+        token_encoder_steps=4,
+        stage_epochs=2,
+        online_warmup_chunks=4,
+        online_warmup_updates=8,
+        online_total_chunks=8,
+        online_variants=("torl",),
+        trials=1,
+        policy_chunk=20,
+        online_routing="ground_truth",
+    ),
 }
 
-METHOD_NAMES = {"none": "pi0.5 (fusion=none)", "torl": "TORL-VLA w/o RL (fusion=torl)", "refined": "TORL-VLA (latch refined)"}
+METHOD_NAMES = {
+    "none": "pi0.5 (fusion=none)",
+    "torl": "TORL-VLA w/o RL (fusion=torl)",
+    "refined": "TORL-VLA (latch refined)",
+}
 
 
 def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pipeline:
@@ -94,101 +123,288 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
     h, w = RECIPE_IMAGE_SIZE
     # OMP_WAIT_POLICY: with OpenMP's default spin-wait a 2-thread torch process sharing the 2 cores with
     # anything else busy runs many times slower (docs/online.md, Speed).
-    pipeline = Pipeline(out, env={"HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "WANDB_MODE": "disabled",
-                                  "HF_LEROBOT_HOME": str(out / "lerobot_home"), "TOKENIZERS_PARALLELISM": "false",
-                                  "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE")})
+    pipeline = Pipeline(
+        out,
+        env={
+            "HF_HUB_OFFLINE": "1",
+            "MUJOCO_GL": "egl",
+            "WANDB_MODE": "disabled",
+            "HF_LEROBOT_HOME": str(out / "lerobot_home"),
+            "TOKENIZERS_PARALLELISM": "false",
+            "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE"),
+        },
+    )
     episodes = preset.recipe_episodes if from_scratch else preset.episodes_per_task
-    record = [python_cli("torl-sim", "record", "--task", task, "--episodes", episodes,
-                         "--out", data / task, "--image-size", h, w,
-                         "--seed", RECIPE_SEED, "--repo-id", f"local/demo_{task}", "--overwrite")
-              for task in SUBTASKS]
+    record = [
+        python_cli(
+            "torl-sim",
+            "record",
+            "--task",
+            task,
+            "--episodes",
+            episodes,
+            "--out",
+            data / task,
+            "--image-size",
+            h,
+            w,
+            "--seed",
+            RECIPE_SEED,
+            "--repo-id",
+            f"local/demo_{task}",
+            "--overwrite",
+        )
+        for task in SUBTASKS
+    ]
     pipeline.add("record scripted demonstrations", record, estimate_s=60 + 7 * episodes * 3)
     merged = data / "demos"
-    pipeline.add("merge, validate and plot the dataset", [
-        python_cli("lerobot-edit-dataset", "--new_repo_id", "local/demo_demos", "--new_root", merged,
-                   "--operation.type", "merge",
-                   "--operation.repo_ids", "[" + ",".join(f"local/demo_{t}" for t in SUBTASKS) + "]",
-                   "--operation.roots", "[" + ",".join(str(data / t) for t in SUBTASKS) + "]"),
-        python_cli("torl-dataset", "validate", merged),
-        python_cli("torl-dataset", "info", merged, "--json"),
-        python_cli("torl-dataset", "plot", merged, "--episode", episodes, "--out", out / "plots" / "latch_demo_wrench.png"),
-    ], estimate_s=30)
+    pipeline.add(
+        "merge, validate and plot the dataset",
+        [
+            python_cli(
+                "lerobot-edit-dataset",
+                "--new_repo_id",
+                "local/demo_demos",
+                "--new_root",
+                merged,
+                "--operation.type",
+                "merge",
+                "--operation.repo_ids",
+                "[" + ",".join(f"local/demo_{t}" for t in SUBTASKS) + "]",
+                "--operation.roots",
+                "[" + ",".join(str(data / t) for t in SUBTASKS) + "]",
+            ),
+            python_cli("torl-dataset", "validate", merged),
+            python_cli("torl-dataset", "info", merged, "--json"),
+            python_cli(
+                "torl-dataset",
+                "plot",
+                merged,
+                "--episode",
+                episodes,
+                "--out",
+                out / "plots" / "latch_demo_wrench.png",
+            ),
+        ],
+        estimate_s=30,
+    )
     if not from_scratch:
-        references = {fusion: {task: shipped_reference(task, fusion) for task in SUBTASKS} for fusion in FUSIONS}
+        references = {
+            fusion: {task: shipped_reference(task, fusion) for task in SUBTASKS} for fusion in FUSIONS
+        }
     else:
-        references = {fusion: {task: out / "references" / f"{MODEL_TASK_NAMES[task]}_{fusion}" for task in SUBTASKS}
-                      for fusion in FUSIONS}
+        references = {
+            fusion: {task: out / "references" / f"{MODEL_TASK_NAMES[task]}_{fusion}" for task in SUBTASKS}
+            for fusion in FUSIONS
+        }
         for task in SUBTASKS:
             for fusion in FUSIONS:
                 run_dir = train / f"{MODEL_TASK_NAMES[task]}_{fusion}"
-                pipeline.add(f"train {task} reference fusion={fusion}", [python_cli(
-                    "lerobot-train", "--policy.type=torl_reference", "--policy.backbone=small",
-                    "--policy.tokenizer=torl_offline", f"--policy.fusion={fusion}", "--policy.device=cpu",
-                    "--policy.push_to_hub=false", f"--policy.chunk_size={preset.policy_chunk}",
-                    f"--policy.n_action_steps={preset.policy_n_action_steps}", "--policy.image_resolution=[32,32]",
-                    "--policy.num_inference_steps=5", f"--dataset.repo_id=local/demo_{task}",
-                    f"--dataset.root={data / task}", f"--output_dir={run_dir}", f"--steps={preset.recipe_steps}",
-                    f"--batch_size={preset.batch_size}", f"--save_freq={min(1000, preset.recipe_steps)}",
-                    f"--log_freq={max(1, min(100, preset.recipe_steps // 20))}", "--num_workers=1",
-                    "--wandb.enable=false", "--seed=0",
-                ), [sys.executable, str(MODELS_ROOT.parents[1] / "scripts" / "ship_model.py"),
-                    f"--policy.path={run_dir / 'checkpoints' / 'last' / 'pretrained_model'}",
-                    f"--output_dir={references[fusion][task]}", "--set", f"n_action_steps={preset.policy_chunk}",
-                    *[a for setting in RECIPE_EXECUTION[fusion] for a in ("--set", setting)]]],
-                    estimate_s=30 + preset.recipe_steps / 3.3)
+                pipeline.add(
+                    f"train {task} reference fusion={fusion}",
+                    [
+                        python_cli(
+                            "lerobot-train",
+                            "--policy.type=torl_reference",
+                            "--policy.backbone=small",
+                            "--policy.tokenizer=torl_offline",
+                            f"--policy.fusion={fusion}",
+                            "--policy.device=cpu",
+                            "--policy.push_to_hub=false",
+                            f"--policy.chunk_size={preset.policy_chunk}",
+                            f"--policy.n_action_steps={preset.policy_n_action_steps}",
+                            "--policy.image_resolution=[32,32]",
+                            "--policy.num_inference_steps=5",
+                            f"--dataset.repo_id=local/demo_{task}",
+                            f"--dataset.root={data / task}",
+                            f"--output_dir={run_dir}",
+                            f"--steps={preset.recipe_steps}",
+                            f"--batch_size={preset.batch_size}",
+                            f"--save_freq={min(1000, preset.recipe_steps)}",
+                            f"--log_freq={max(1, min(100, preset.recipe_steps // 20))}",
+                            "--num_workers=1",
+                            "--wandb.enable=false",
+                            "--seed=0",
+                        ),
+                        [
+                            sys.executable,
+                            str(MODELS_ROOT.parents[1] / "scripts" / "ship_model.py"),
+                            f"--policy.path={run_dir / 'checkpoints' / 'last' / 'pretrained_model'}",
+                            f"--output_dir={references[fusion][task]}",
+                            "--set",
+                            f"n_action_steps={preset.policy_chunk}",
+                            *[a for setting in RECIPE_EXECUTION[fusion] for a in ("--set", setting)],
+                        ],
+                    ],
+                    estimate_s=30 + preset.recipe_steps / 3.3,
+                )
     reference, baseline = references["torl"]["latch"], references["none"]["latch"]
     if reference is None or baseline is None:
-        raise SystemExit(f"the demo starts from models/latchbox/latch_torl and latch_none ({MODELS_ROOT}), which this "
-                         "checkout lacks; run from a clone of the repository, or pass --from-scratch")
-    pipeline.add("train token encoder (z_vla)", [python_cli(
-        "torl-token-encoder", "train", f"--policy.path={reference}", f"--dataset.root={merged}",
-        "--dataset.repo_id=local/demo_demos", f"--output_dir={out / 'token_encoder'}",
-        f"--steps={preset.token_encoder_steps}", f"--batch_size={preset.batch_size}", "--d_model=64")],
-        estimate_s=20 + preset.token_encoder_steps * 0.1)
-    pipeline.add("train stage estimator", [
-        # z_vla stream from the reference the estimator is deployed with (one reference query per chunk)
-        python_cli("torl-stage", "train", f"--dataset.root={merged}", f"--output_dir={out / 'stage_estimator'}",
-                   f"--policy.path={reference}", f"--token_encoder_path={out / 'token_encoder'}",
-                   f"--epochs={preset.stage_epochs}"),
-    ], estimate_s=20 + preset.stage_epochs)
+        raise SystemExit(
+            f"the demo starts from models/latchbox/latch_torl and latch_none ({MODELS_ROOT}), which this "
+            "checkout lacks; run from a clone of the repository, or pass --from-scratch"
+        )
+    pipeline.add(
+        "train token encoder (z_vla)",
+        [
+            python_cli(
+                "torl-token-encoder",
+                "train",
+                f"--policy.path={reference}",
+                f"--dataset.root={merged}",
+                "--dataset.repo_id=local/demo_demos",
+                f"--output_dir={out / 'token_encoder'}",
+                f"--steps={preset.token_encoder_steps}",
+                f"--batch_size={preset.batch_size}",
+                "--d_model=64",
+            )
+        ],
+        estimate_s=20 + preset.token_encoder_steps * 0.1,
+    )
+    pipeline.add(
+        "train stage estimator",
+        [
+            # z_vla stream from the reference the estimator is deployed with (one reference query per chunk)
+            python_cli(
+                "torl-stage",
+                "train",
+                f"--dataset.root={merged}",
+                f"--output_dir={out / 'stage_estimator'}",
+                f"--policy.path={reference}",
+                f"--token_encoder_path={out / 'token_encoder'}",
+                f"--epochs={preset.stage_epochs}",
+            ),
+        ],
+        estimate_s=20 + preset.stage_epochs,
+    )
     online_runs = {}
     for variant in preset.online_variants:
         online_runs[variant] = out / "online" / variant
-        pipeline.add(f"online refinement latch ({variant})", [python_cli(
-            "torl-online", "--env.type=torl_latchbox", "--env.task=latch", f"--env.reference_path={reference}",
-            f"--env.token_encoder_path={out / 'token_encoder'}", f"--env.image_height={h}", f"--env.image_width={w}",
-            f"--env.estimator_path={out / 'stage_estimator'}" if preset.online_routing == "estimator" else "--env.routing=ground_truth",
-            "--stage=latch_lock",
-            f"--variant={variant}", f"--output_dir={online_runs[variant]}",
-            f"--schedule.warmup_chunks={preset.online_warmup_chunks}",
-            f"--schedule.warmup_updates={preset.online_warmup_updates}",
-            f"--schedule.total_chunks={preset.online_total_chunks}", "--eval_episodes=0", "--wait_for_learner=true",
-        )], estimate_s=60 + preset.online_total_chunks * 0.6 + preset.online_warmup_updates * 0.02)
+        pipeline.add(
+            f"online refinement latch ({variant})",
+            [
+                python_cli(
+                    "torl-online",
+                    "--env.type=torl_latchbox",
+                    "--env.task=latch",
+                    f"--env.reference_path={reference}",
+                    f"--env.token_encoder_path={out / 'token_encoder'}",
+                    f"--env.image_height={h}",
+                    f"--env.image_width={w}",
+                    f"--env.estimator_path={out / 'stage_estimator'}"
+                    if preset.online_routing == "estimator"
+                    else "--env.routing=ground_truth",
+                    "--stage=latch_lock",
+                    f"--variant={variant}",
+                    f"--output_dir={online_runs[variant]}",
+                    f"--schedule.warmup_chunks={preset.online_warmup_chunks}",
+                    f"--schedule.warmup_updates={preset.online_warmup_updates}",
+                    f"--schedule.total_chunks={preset.online_total_chunks}",
+                    "--eval_episodes=0",
+                    "--wait_for_learner=true",
+                )
+            ],
+            estimate_s=60 + preset.online_total_chunks * 0.6 + preset.online_warmup_updates * 0.02,
+        )
     deployed = out / "torl_policy"
-    pipeline.add("assemble the deployable torl policy", [python_cli(
-        "torl-deploy", f"--reference_path={reference}", f"--token_encoder_path={out / 'token_encoder'}",
-        f"--estimator_path={out / 'stage_estimator'}",
-        "--refiners=" + json.dumps({"latch_lock": str(online_runs[preset.online_variants[0]])}),
-        f"--output_dir={deployed}")], estimate_s=10)
+    pipeline.add(
+        "assemble the deployable torl policy",
+        [
+            python_cli(
+                "torl-deploy",
+                f"--reference_path={reference}",
+                f"--token_encoder_path={out / 'token_encoder'}",
+                f"--estimator_path={out / 'stage_estimator'}",
+                "--refiners=" + json.dumps({"latch_lock": str(online_runs[preset.online_variants[0]])}),
+                f"--output_dir={deployed}",
+            )
+        ],
+        estimate_s=10,
+    )
     protocol = []
-    for method, paths in (("none", references["none"]), ("torl", references["torl"]), ("refined", {"latch": deployed})):
+    for method, paths in (
+        ("none", references["none"]),
+        ("torl", references["torl"]),
+        ("refined", {"latch": deployed}),
+    ):
         for task, path in paths.items():
             if path is not None:
-                protocol.append(python_cli(
-                    "torl-eval", "protocol", f"--policy.path={path}", "--env.type=torl_latchbox", "--tasks", task,
-                    "--trials", preset.trials, "--image-size", h, w, "--method", METHOD_NAMES[method],
-                    "--out", evals / task))
+                protocol.append(
+                    python_cli(
+                        "torl-eval",
+                        "protocol",
+                        f"--policy.path={path}",
+                        "--env.type=torl_latchbox",
+                        "--tasks",
+                        task,
+                        "--trials",
+                        preset.trials,
+                        "--image-size",
+                        h,
+                        w,
+                        "--method",
+                        METHOD_NAMES[method],
+                        "--out",
+                        evals / task,
+                    )
+                )
     pipeline.add("protocol on held-out seeds", protocol, estimate_s=preset.trials * 6 * len(protocol))
     calls = ["--warmup", 5, "--calls", 30] if preset.name != "quick" else ["--warmup", 1, "--calls", 3]
-    pipeline.add("latency (Table 10)", [python_cli(
-        "torl-eval", "latency", f"--base.path={baseline}", f"--policy.path={deployed}", "--image-size", h, w, *calls,
-        "--out", out / "latency.md")], estimate_s=60)
-    pipeline.add("diagnostic plots (Figs. 9, 11, 13)", [python_cli(
-        "torl-eval", "plots", f"--policy.path={reference}", f"--dataset.root={merged}",
-        "--estimator", out / "stage_estimator", "--token-encoder", out / "token_encoder", "--episode", episodes,
-        "--out", out / "plots")], estimate_s=30)
-    pipeline.add("report", [[sys.executable, "-m", "lerobot_torl.demo", "report", "--out", str(out),
-                             "--preset", preset.name, *(["--from-scratch"] if from_scratch else [])]], estimate_s=20)
+    pipeline.add(
+        "latency (Table 10)",
+        [
+            python_cli(
+                "torl-eval",
+                "latency",
+                f"--base.path={baseline}",
+                f"--policy.path={deployed}",
+                "--image-size",
+                h,
+                w,
+                *calls,
+                "--out",
+                out / "latency.md",
+            )
+        ],
+        estimate_s=60,
+    )
+    pipeline.add(
+        "diagnostic plots (Figs. 9, 11, 13)",
+        [
+            python_cli(
+                "torl-eval",
+                "plots",
+                f"--policy.path={reference}",
+                f"--dataset.root={merged}",
+                "--estimator",
+                out / "stage_estimator",
+                "--token-encoder",
+                out / "token_encoder",
+                "--episode",
+                episodes,
+                "--out",
+                out / "plots",
+            )
+        ],
+        estimate_s=30,
+    )
+    pipeline.add(
+        "report",
+        [
+            [
+                sys.executable,
+                "-m",
+                "lerobot_torl.demo",
+                "report",
+                "--out",
+                str(out),
+                "--preset",
+                preset.name,
+                *(["--from-scratch"] if from_scratch else []),
+            ]
+        ],
+        estimate_s=20,
+    )
     return pipeline
 
 
@@ -206,18 +422,31 @@ def _ordering_statement(runs: dict[str, dict]) -> list[str]:
             a, b = torl["tasks"].get(task), none["tasks"].get(task)
             if not a or not b:
                 continue
-            verdict = ("agrees with the paper" if a["successes"] > b["successes"] else
-                       "a tie; the paper has the wrench-aware reference ahead" if a["successes"] == b["successes"] else
-                       "disagrees with the paper")
-            lines.append(f"- {task}: TORL reference {a['successes']}/{a['trials']} vs pi0.5-style {b['successes']}/{b['trials']} "
-                         f"— {verdict} (paper, real robot: TORL-VLA w/o RL above pi0.5 on every subtask).")
+            verdict = (
+                "agrees with the paper"
+                if a["successes"] > b["successes"]
+                else "a tie; the paper has the wrench-aware reference ahead"
+                if a["successes"] == b["successes"]
+                else "disagrees with the paper"
+            )
+            lines.append(
+                f"- {task}: TORL reference {a['successes']}/{a['trials']} vs pi0.5-style {b['successes']}/{b['trials']} "
+                f"— {verdict} (paper, real robot: TORL-VLA w/o RL above pi0.5 on every subtask)."
+            )
     refined = runs.get(METHOD_NAMES["refined"])
     if refined and torl and "latch" in refined["tasks"] and "latch" in torl["tasks"]:
         a, b = refined["tasks"]["latch"], torl["tasks"]["latch"]
-        verdict = ("agrees with the paper" if a["successes"] > b["successes"] else
-                   "a tie; the paper has the refined policy ahead" if a["successes"] == b["successes"] else "disagrees with the paper")
-        lines.append(f"- latch: refined {a['successes']}/{a['trials']} vs reference {b['successes']}/{b['trials']} — {verdict} "
-                     "(paper, real robot: online refinement raises Latch from 23/30 to 29/30).")
+        verdict = (
+            "agrees with the paper"
+            if a["successes"] > b["successes"]
+            else "a tie; the paper has the refined policy ahead"
+            if a["successes"] == b["successes"]
+            else "disagrees with the paper"
+        )
+        lines.append(
+            f"- latch: refined {a['successes']}/{a['trials']} vs reference {b['successes']}/{b['trials']} — {verdict} "
+            "(paper, real robot: online refinement raises Latch from 23/30 to 29/30)."
+        )
     return lines or ["- (no comparable runs finished)"]
 
 
@@ -241,22 +470,29 @@ def _online_summary(variant: str, run_dir: Path) -> str | None:
     def pair(key, fmt, as_bool=False):
         return f"{fmt.format(mean(early, key, as_bool))} → {fmt.format(mean(late, key, as_bool))}"
 
-    return (f"| {variant} | {summary.get('learner_steps', '—')} | {len(rows)} | {pair('success', '{:.0%}', True)} | "
-            f"{pair('human_step_ratio', '{:.2f}')} | {pair('interventions', '{:.2f}')} | "
-            f"{pair('intervention_free', '{:.0%}', True)} |")
+    return (
+        f"| {variant} | {summary.get('learner_steps', '—')} | {len(rows)} | {pair('success', '{:.0%}', True)} | "
+        f"{pair('human_step_ratio', '{:.2f}')} | {pair('interventions', '{:.2f}')} | "
+        f"{pair('intervention_free', '{:.0%}', True)} |"
+    )
 
 
 def _references_paragraph(preset: Preset, from_scratch: bool) -> str:
     if from_scratch:
-        return (f"Every reference was trained here from scratch with the shipped recipe: {preset.recipe_episodes} "
-                f"scripted demonstrations per subtask (teleoperation-like expert), {preset.recipe_steps} "
-                f"`lerobot-train` steps at batch {preset.batch_size} per subtask and fusion.")
+        return (
+            f"Every reference was trained here from scratch with the shipped recipe: {preset.recipe_episodes} "
+            f"scripted demonstrations per subtask (teleoperation-like expert), {preset.recipe_steps} "
+            f"`lerobot-train` steps at batch {preset.batch_size} per subtask and fusion."
+        )
     shipped = [p.name for fusion in FUSIONS for task in SUBTASKS if (p := shipped_reference(task, fusion))]
-    return ("Starts from the references shipped under `models/latchbox/` (" + ", ".join(f"`{n}`" for n in shipped) +
-            "; trained with `lerobot-train`, their model cards give the recipe and 30-trial held-out scores). "
-            f"This run records {preset.episodes_per_task} scripted demonstrations per subtask for the dataset tools "
-            "and the stage estimator; a subtask without a shipped reference shows — in its column. "
-            "`--from-scratch` trains every reference first.")
+    return (
+        "Starts from the references shipped under `models/latchbox/` ("
+        + ", ".join(f"`{n}`" for n in shipped)
+        + "; trained with `lerobot-train`, their model cards give the recipe and 30-trial held-out scores). "
+        f"This run records {preset.episodes_per_task} scripted demonstrations per subtask for the dataset tools "
+        "and the stage estimator; a subtask without a shipped reference shows — in its column. "
+        "`--from-scratch` trains every reference first."
+    )
 
 
 def write_report(out: Path, preset: Preset, from_scratch: bool = False) -> Path:
@@ -291,7 +527,10 @@ def write_report(out: Path, preset: Preset, from_scratch: bool = False) -> Path:
         "",
         "| stage | status | wall time |",
         "|---|---|---|",
-        *[f"| {s['name']} | {s['status']} | {fmt_duration(s['wall_s']) if s['wall_s'] is not None else '—'} |" for s in state],
+        *[
+            f"| {s['name']} | {s['status']} | {fmt_duration(s['wall_s']) if s['wall_s'] is not None else '—'} |"
+            for s in state
+        ],
         f"| **total** | | **{fmt_duration(sum(s['wall_s'] or 0 for s in state))}** |",
         "",
         "## Main table (held-out seeds, no interventions, no updates while scoring)",
@@ -302,11 +541,18 @@ def write_report(out: Path, preset: Preset, from_scratch: bool = False) -> Path:
         "",
         failure_table(ordered) if ordered else "(none)",
         "",
-        ablation_table(ordered, PAPER_REFERENCE_ABLATIONS, "Reference ablations (not run by the demo: train "
-                       "--policy.use_history_token=false etc. and score with --method '<row name>' to fill them)"),
+        ablation_table(
+            ordered,
+            PAPER_REFERENCE_ABLATIONS,
+            "Reference ablations (not run by the demo: train "
+            "--policy.use_history_token=false etc. and score with --method '<row name>' to fill them)",
+        ),
         "",
-        ablation_table(ordered, PAPER_ONLINE_ABLATIONS, "Online ablations (the demo trains them on the latch stage; "
-                       "see the online table below)"),
+        ablation_table(
+            ordered,
+            PAPER_ONLINE_ABLATIONS,
+            "Online ablations (the demo trains them on the latch stage; see the online table below)",
+        ),
         "",
         "### Agreement with the paper's ordering",
         "",
@@ -316,26 +562,52 @@ def write_report(out: Path, preset: Preset, from_scratch: bool = False) -> Path:
     online = [_online_summary(variant, out / "online" / variant) for variant in preset.online_variants]
     online = [row for row in online if row]
     if online:
-        lines += ["## Online refinement (latch stage, scripted supervisor as the human)", "",
-                  "Per variant, over the first and the last quarter of online episodes (the paper's Table 9 statistics):", "",
-                  "Episode success here includes the supervisor's takeovers (training episodes); the autonomous "
-                  "score of the refined policy is the protocol row above.", "",
-                  "| variant | learner steps | online episodes | success (with takeovers) early → late | human-step ratio early → late | "
-                  "interventions / episode early → late | intervention-free early → late |",
-                  "|---|---|---|---|---|---|---|", *online, ""]
+        lines += [
+            "## Online refinement (latch stage, scripted supervisor as the human)",
+            "",
+            "Per variant, over the first and the last quarter of online episodes (the paper's Table 9 statistics):",
+            "",
+            "Episode success here includes the supervisor's takeovers (training episodes); the autonomous "
+            "score of the refined policy is the protocol row above.",
+            "",
+            "| variant | learner steps | online episodes | success (with takeovers) early → late | human-step ratio early → late | "
+            "interventions / episode early → late | intervention-free early → late |",
+            "|---|---|---|---|---|---|---|",
+            *online,
+            "",
+        ]
     if (out / "latency.md").is_file():
-        lines += ["## Latency (the paper's Table 10, on this machine)", "", (out / "latency.md").read_text(), ""]
+        lines += [
+            "## Latency (the paper's Table 10, on this machine)",
+            "",
+            (out / "latency.md").read_text(),
+            "",
+        ]
     metrics = _load_json(out / "stage_estimator" / "metrics.json")
     if metrics:
         labels = metrics["labels"]
-        lines += ["## Stage estimator (held-out episodes)", "",
-                  f"Chunk accuracy {100 * metrics['accuracy']:.1f}% over {metrics['num_chunks']} held-out chunks "
-                  f"(episodes {metrics['held_out_episodes']}); mean confidence {metrics['mean_confidence']:.2f}. "
-                  "Per-stage accuracy: " + ", ".join(
-                      f"{k} {'—' if v is None else f'{100 * v:.0f}%'}" for k, v in metrics["per_stage_accuracy"].items()) + ".",
-                  "", "Confusion (rows = ground truth, columns = predicted):", "",
-                  "| | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|",
-                  *[f"| {labels[i]} | " + " | ".join(str(v) for v in row) + " |" for i, row in enumerate(metrics["confusion"])], ""]
+        lines += [
+            "## Stage estimator (held-out episodes)",
+            "",
+            f"Chunk accuracy {100 * metrics['accuracy']:.1f}% over {metrics['num_chunks']} held-out chunks "
+            f"(episodes {metrics['held_out_episodes']}); mean confidence {metrics['mean_confidence']:.2f}. "
+            "Per-stage accuracy: "
+            + ", ".join(
+                f"{k} {'—' if v is None else f'{100 * v:.0f}%'}"
+                for k, v in metrics["per_stage_accuracy"].items()
+            )
+            + ".",
+            "",
+            "Confusion (rows = ground truth, columns = predicted):",
+            "",
+            "| | " + " | ".join(labels) + " |",
+            "|---" * (len(labels) + 1) + "|",
+            *[
+                f"| {labels[i]} | " + " | ".join(str(v) for v in row) + " |"
+                for i, row in enumerate(metrics["confusion"])
+            ],
+            "",
+        ]
     if plots:
         lines += ["## Plots", ""] + [f"![{p.stem}]({p.as_posix()})" for p in plots] + [""]
     lines += ["## Exact commands", "", commands_markdown(state)]
@@ -343,22 +615,35 @@ def write_report(out: Path, preset: Preset, from_scratch: bool = False) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lerobot_torl.demo", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m lerobot_torl.demo",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("command", nargs="?", default="run", choices=("run", "report"))
     parser.add_argument("--quick", action="store_true", help="tiny budgets, same code path (about 5 minutes)")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default=None, help="default: 'quick' with --quick, else 'default'")
+    parser.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=None,
+        help="default: 'quick' with --quick, else 'default'",
+    )
     parser.add_argument("--out", type=Path, default=Path("demo_output"))
     parser.add_argument("--keep", action="store_true", help="do not clear --out before running")
-    parser.add_argument("--from-scratch", action="store_true",
-                        help="train every reference with the shipped recipe first instead of starting from "
-                             "models/latchbox (default preset: six 8000-step trainings, hours on a 2-core CPU)")
+    parser.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="train every reference with the shipped recipe first instead of starting from "
+        "models/latchbox (default preset: six 8000-step trainings, hours on a 2-core CPU)",
+    )
     args = parser.parse_args(argv)
     preset = PRESETS[args.preset or ("quick" if args.quick else "default")]
     if args.from_scratch and preset.recipe_steps < 1000:
         # Measured: 6-step references end every episode before the latch window, and torl-online stops on that.
-        parser.error(f"--from-scratch trains references for the preset's {preset.recipe_steps} steps, too few to reach "
-                     "the latch stage that online refinement needs; use it with the default preset")
+        parser.error(
+            f"--from-scratch trains references for the preset's {preset.recipe_steps} steps, too few to reach "
+            "the latch stage that online refinement needs; use it with the default preset"
+        )
     out = args.out.resolve()
     if args.command == "report":
         print(f"wrote {write_report(out, preset, args.from_scratch)}")

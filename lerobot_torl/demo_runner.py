@@ -54,18 +54,26 @@ class Pipeline:
         for i, stage in enumerate(self.stages):
             eta = self._eta(i)
             elapsed = time.perf_counter() - start
-            print(f"[{i + 1}/{total}] {stage.name}  (elapsed {fmt_duration(elapsed)}, ETA {fmt_duration(eta)} remaining)", flush=True)
+            print(
+                f"[{i + 1}/{total}] {stage.name}  (elapsed {fmt_duration(elapsed)}, ETA {fmt_duration(eta)} remaining)",
+                flush=True,
+            )
             stage.log = logs / f"{i + 1:02d}_{stage.name.replace(' ', '_').replace('/', '_')}.log"
             t0 = time.perf_counter()
             with stage.log.open("w") as log:
                 for command in stage.commands:
                     log.write(f"$ {shlex.join(command)}\n")
                     log.flush()
-                    proc = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=self.out_dir.parent)
+                    proc = subprocess.run(
+                        command, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=self.out_dir.parent
+                    )
                     if proc.returncode != 0:
                         stage.status = "failed"
                         stage.wall_s = time.perf_counter() - t0
-                        print(f"    FAILED (exit {proc.returncode}) after {fmt_duration(stage.wall_s)}: {shlex.join(command)}", flush=True)
+                        print(
+                            f"    FAILED (exit {proc.returncode}) after {fmt_duration(stage.wall_s)}: {shlex.join(command)}",
+                            flush=True,
+                        )
                         print(f"    last lines of {stage.log}:", flush=True)
                         for line in stage.log.read_text().splitlines()[-25:]:
                             print(f"      {line}", flush=True)
@@ -80,8 +88,16 @@ class Pipeline:
 
     def save_state(self) -> None:
         """Stage names, commands, status and wall times as ``<out>/pipeline.json`` (read by the report)."""
-        state = [{"name": s.name, "commands": s.commands, "status": s.status, "wall_s": s.wall_s,
-                  "log": str(s.log) if s.log else None} for s in self.stages]
+        state = [
+            {
+                "name": s.name,
+                "commands": s.commands,
+                "status": s.status,
+                "wall_s": s.wall_s,
+                "log": str(s.log) if s.log else None,
+            }
+            for s in self.stages
+        ]
         atomic_write_text(self.out_dir / "pipeline.json", json.dumps(state, indent=2))
 
 

@@ -51,15 +51,32 @@ def check_video_decoding(workdir: Path | None = None) -> list[tuple[str, str, st
         from torchcodec import _core
 
         versions = _core.get_ffmpeg_library_versions()
-        rows.append(("ok", f"torchcodec {torchcodec.__version__} loads FFmpeg {versions.get('ffmpeg_version', '?')}", ""))
+        rows.append(
+            (
+                "ok",
+                f"torchcodec {torchcodec.__version__} loads FFmpeg {versions.get('ffmpeg_version', '?')}",
+                "",
+            )
+        )
         torchcodec_ok = True
     except Exception as exc:  # noqa: BLE001 - torchcodec raises RuntimeError/OSError/ImportError
         # torchcodec's message is a page of tracebacks, one per FFmpeg major version; the loader's own lines
         # ("libavutil.so.57: cannot open shared object file") say what is missing.
-        causes = [line.removeprefix("OSError: ") for line in str(exc).splitlines()
-                  if line.startswith("OSError:") and "Could not load this library" not in line]
-        detail = "; ".join(dict.fromkeys(causes)) or (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        rows.append(("WARN", "torchcodec cannot load FFmpeg's shared libraries", f"{detail}\n       fix: {FFMPEG_FIX}"))
+        causes = [
+            line.removeprefix("OSError: ")
+            for line in str(exc).splitlines()
+            if line.startswith("OSError:") and "Could not load this library" not in line
+        ]
+        detail = (
+            "; ".join(dict.fromkeys(causes)) or (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        )
+        rows.append(
+            (
+                "WARN",
+                "torchcodec cannot load FFmpeg's shared libraries",
+                f"{detail}\n       fix: {FFMPEG_FIX}",
+            )
+        )
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         video = Path(tmp) / "probe.mp4"
         try:
@@ -73,7 +90,13 @@ def check_video_decoding(workdir: Path | None = None) -> list[tuple[str, str, st
                 shape = _decode_probe_video(video, backend)
                 rows.append(("ok", f"video decoding with {backend}: 4 frames of {shape}", ""))
             except Exception as exc:  # noqa: BLE001
-                rows.append(("FAIL" if backend == "pyav" else "WARN", f"video decoding with {backend}", f"{exc}\n       fix: {FFMPEG_FIX}"))
+                rows.append(
+                    (
+                        "FAIL" if backend == "pyav" else "WARN",
+                        f"video decoding with {backend}",
+                        f"{exc}\n       fix: {FFMPEG_FIX}",
+                    )
+                )
     return rows
 
 
@@ -120,7 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         dist = importlib.metadata.distribution("lerobot_policy_torl")
         print(f"distribution: {dist.metadata['Name']} {dist.version} (LeRobot imports plugins by this name)")
     except importlib.metadata.PackageNotFoundError:
-        print("distribution lerobot_policy_torl is NOT installed: LeRobot CLIs will not see this plugin. Run `make setup`.")
+        print(
+            "distribution lerobot_policy_torl is NOT installed: LeRobot CLIs will not see this plugin. Run `make setup`."
+        )
     try:
         print(f"lerobot: {importlib.metadata.version('lerobot')}")
     except importlib.metadata.PackageNotFoundError:

@@ -25,22 +25,51 @@ logger = logging.getLogger(__name__)
 
 # (module, what it registers) — keep this list the single source of truth.
 REGISTRATION_MODULES: tuple[tuple[str, str], ...] = (
-    ("lerobot_torl.data.processor_steps", "processor step torl_wrench_windows (wrench history + future residual targets)"),
-    ("lerobot_torl.policies.torl_reference.configuration_torl_reference", "policy config torl_reference (Stage I reference model)"),
-    ("lerobot_torl.policies.torl_reference.processor_torl_reference", "processor step torl_tokenizer_processor (pi0.5 tokenizer or the shipped offline one)"),
-    ("lerobot_torl.robots.piper_pika.config_piper_pika", "robot piper_pika (Piper arm + Pika gripper + fingertip pads)"),
-    ("lerobot_torl.robots.teleop.config_piper_pika_teleop", "teleoperator piper_pika_teleop (leader + takeover toggle)"),
-    ("lerobot_torl.robots.fake_rig.config_fake_rig", "robot piper_pika_fake_rig + teleoperator piper_pika_teleop_fake_rig (no-hardware dry run)"),
-    ("lerobot_torl.envs.configuration_latchbox", "env torl_latchbox (MuJoCo latch-box sim twin: coffee_cup, latch, egg, full_task)"),
-    ("lerobot_torl.policies.scripted.configuration_scripted", "policy config torl_scripted (sim twin scripted expert, for lerobot-eval)"),
-    ("lerobot_torl.policies.torl.configuration_torl", "policy config torl (deployable reference -> estimator -> gate -> refiner)"),
+    (
+        "lerobot_torl.data.processor_steps",
+        "processor step torl_wrench_windows (wrench history + future residual targets)",
+    ),
+    (
+        "lerobot_torl.policies.torl_reference.configuration_torl_reference",
+        "policy config torl_reference (Stage I reference model)",
+    ),
+    (
+        "lerobot_torl.policies.torl_reference.processor_torl_reference",
+        "processor step torl_tokenizer_processor (pi0.5 tokenizer or the shipped offline one)",
+    ),
+    (
+        "lerobot_torl.robots.piper_pika.config_piper_pika",
+        "robot piper_pika (Piper arm + Pika gripper + fingertip pads)",
+    ),
+    (
+        "lerobot_torl.robots.teleop.config_piper_pika_teleop",
+        "teleoperator piper_pika_teleop (leader + takeover toggle)",
+    ),
+    (
+        "lerobot_torl.robots.fake_rig.config_fake_rig",
+        "robot piper_pika_fake_rig + teleoperator piper_pika_teleop_fake_rig (no-hardware dry run)",
+    ),
+    (
+        "lerobot_torl.envs.configuration_latchbox",
+        "env torl_latchbox (MuJoCo latch-box sim twin: coffee_cup, latch, egg, full_task)",
+    ),
+    (
+        "lerobot_torl.policies.scripted.configuration_scripted",
+        "policy config torl_scripted (sim twin scripted expert, for lerobot-eval)",
+    ),
+    (
+        "lerobot_torl.policies.torl.configuration_torl",
+        "policy config torl (deployable reference -> estimator -> gate -> refiner)",
+    ),
 )
 
 # The modules above that import ``lerobot.policies`` (see the module docstring).
-NEEDS_LEROBOT_POLICIES: frozenset[str] = frozenset({
-    "lerobot_torl.policies.torl_reference.configuration_torl_reference",
-    "lerobot_torl.policies.torl_reference.processor_torl_reference",
-})
+NEEDS_LEROBOT_POLICIES: frozenset[str] = frozenset(
+    {
+        "lerobot_torl.policies.torl_reference.configuration_torl_reference",
+        "lerobot_torl.policies.torl_reference.processor_torl_reference",
+    }
+)
 LEROBOT_POLICIES = "lerobot.policies"
 
 

@@ -1,6 +1,6 @@
 """Training curves of the learnability ladder (docs/reference.md) from the runs' lerobot-train logs.
 
-    python scripts/plot_ladder_curves.py docs/results/ladder      # -> docs/results/ladder/loss_curves.png
+python scripts/plot_ladder_curves.py docs/results/ladder      # -> docs/results/ladder/loss_curves.png
 """
 
 from __future__ import annotations

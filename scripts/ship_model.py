@@ -35,15 +35,17 @@ def ship(source: Path, target: Path, overrides: dict) -> Path:
         raise SystemExit(f"--policy.path={source}: no config.json (expected a pretrained_model directory)")
     config = json.loads(config_path.read_text())
     import lerobot.policies  # noqa: F401 - the plugin's policy configs register with LeRobot's policies package
-    import lerobot_policy_torl  # noqa: F401
     from lerobot.configs.policies import PreTrainedConfig
 
+    import lerobot_policy_torl  # noqa: F401
     from lerobot_torl.data.io import staged_output
 
     fields = {f.name for f in dataclasses.fields(PreTrainedConfig.get_choice_class(config["type"]))}
     unknown = sorted(set(overrides) - fields)
     if unknown:
-        raise SystemExit(f"--set {unknown}: not fields of policy type {config['type']!r} (fields: {sorted(fields)})")
+        raise SystemExit(
+            f"--set {unknown}: not fields of policy type {config['type']!r} (fields: {sorted(fields)})"
+        )
     config.update(overrides)
     with staged_output(target, overwrite=True) as staging:
         staging.mkdir(parents=True)
@@ -73,8 +75,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy.path", dest="policy_path", required=True, type=Path)
     parser.add_argument("--output_dir", required=True, type=Path)
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="config.json field to set (JSON value), e.g. n_action_steps=50")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="config.json field to set (JSON value), e.g. n_action_steps=50",
+    )
     args = parser.parse_args(argv)
     overrides = {}
     for item in args.set:

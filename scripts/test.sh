@@ -12,4 +12,8 @@ export HF_HOME="$scratch/hf" HF_LEROBOT_HOME="$scratch/lerobot" XDG_CACHE_HOME="
 # OpenMP's default spin-wait slows a multi-threaded torch process ~15x when the other core is busy (docs/online.md).
 export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"
 cd "$root"
+# Lint and format check first (pyproject's [tool.ruff]: LeRobot's line length and rule selection), so a style slip
+# fails in seconds instead of after the suite; `.venv/bin/ruff format .` and `ruff check --fix .` repair most.
+"$root/.venv/bin/ruff" check --quiet "$root"
+"$root/.venv/bin/ruff" format --check --quiet "$root"
 exec "$root/.venv/bin/python" -m pytest "$@"

@@ -14,11 +14,15 @@ from lerobot_torl.data import schema
 def expected_wrench(episode: int, frame: int) -> np.ndarray:
     """Wrench of a synthetic frame: distinct per channel, episode and frame, within physical bounds."""
     channel = np.arange(schema.WRENCH_DIM, dtype=np.float32)
-    return (0.5 * channel + 0.1 * frame + 10.0 * episode).astype(np.float32) * np.where(channel % 6 < 3, 1.0, 0.01).astype(np.float32)
+    return (0.5 * channel + 0.1 * frame + 10.0 * episode).astype(np.float32) * np.where(
+        channel % 6 < 3, 1.0, 0.01
+    ).astype(np.float32)
 
 
 def expected_state(episode: int, frame: int) -> np.ndarray:
-    return (np.arange(schema.STATE_DIM, dtype=np.float32) * 0.01 + 0.001 * frame + 0.1 * episode).astype(np.float32)
+    return (np.arange(schema.STATE_DIM, dtype=np.float32) * 0.01 + 0.001 * frame + 0.1 * episode).astype(
+        np.float32
+    )
 
 
 def expected_action(episode: int, frame: int) -> np.ndarray:
@@ -53,14 +57,22 @@ def write_synthetic_dataset(
 ) -> Path:
     from lerobot_torl.data.io import DatasetWriter
 
-    options = schema.SchemaOptions(cameras=cameras, image_shape=image_shape, use_videos=use_videos,
-                                   include_taxels=include_taxels, fps=fps)
+    options = schema.SchemaOptions(
+        cameras=cameras,
+        image_shape=image_shape,
+        use_videos=use_videos,
+        include_taxels=include_taxels,
+        fps=fps,
+    )
     with DatasetWriter(root, repo_id, options) as writer:
         for ep in range(episodes):
             for f in range(length):
                 taxels = None
                 if include_taxels:
-                    taxels = {pad: np.full(schema.TAXEL_SHAPE, 0.01 * f + i, np.float32) for i, pad in enumerate(schema.PADS)}
+                    taxels = {
+                        pad: np.full(schema.TAXEL_SHAPE, 0.01 * f + i, np.float32)
+                        for i, pad in enumerate(schema.PADS)
+                    }
                 writer.add_frame(
                     schema.Frame(
                         state=expected_state(ep, f),

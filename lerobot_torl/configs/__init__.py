@@ -13,5 +13,7 @@ def config_path(*parts: str) -> Path:
     """Path of a shipped config file, e.g. ``config_path("refiners", "latch_lock.yaml")``."""
     path = Path(str(files(__name__).joinpath(*parts)))
     if not path.is_file():
-        raise FileNotFoundError(f"no shipped config {'/'.join(parts)} (looked in {Path(str(files(__name__)))})")
+        raise FileNotFoundError(
+            f"no shipped config {'/'.join(parts)} (looked in {Path(str(files(__name__)))})"
+        )
     return path

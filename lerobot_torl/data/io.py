@@ -24,7 +24,6 @@ import numpy as np
 
 from lerobot_torl.data import schema
 
-
 logger = logging.getLogger(__name__)
 
 
@@ -98,8 +97,12 @@ def remove_stale_staging(out_dir: str | Path) -> list[Path]:
                 continue
             shutil.rmtree(candidate, ignore_errors=True)
             removed.append(candidate)
-            logger.warning("removed %s (%.1f MB), the staging directory of an interrupted earlier write of %s",
-                           candidate, size / 1e6, out_dir)
+            logger.warning(
+                "removed %s (%.1f MB), the staging directory of an interrupted earlier write of %s",
+                candidate,
+                size / 1e6,
+                out_dir,
+            )
     return removed
 
 
@@ -226,7 +229,9 @@ class DatasetWriter:
         return self
 
     def add_frame(self, frame: schema.Frame | dict, task: str) -> None:
-        self.dataset.add_frame(frame.to_lerobot(task) if isinstance(frame, schema.Frame) else {**frame, "task": task})
+        self.dataset.add_frame(
+            frame.to_lerobot(task) if isinstance(frame, schema.Frame) else {**frame, "task": task}
+        )
 
     def save_episode(self) -> None:
         self.dataset.save_episode()
@@ -291,7 +296,11 @@ def declared_shapes(root: str | Path) -> dict[str, tuple[int, ...]]:
         features = read_info(root)["features"]
     except DatasetError:
         return {}
-    return {k: tuple(v.get("shape", ())) for k, v in features.items() if v.get("dtype") not in schema.NON_NUMERIC_DTYPES}
+    return {
+        k: tuple(v.get("shape", ()))
+        for k, v in features.items()
+        if v.get("dtype") not in schema.NON_NUMERIC_DTYPES
+    }
 
 
 def load_columns(
@@ -331,7 +340,9 @@ def load_columns(
         arrays = {}
         for name in wanted:
             try:
-                arrays[name] = column_to_numpy(table.column(name), name=name, path=path, expected=declared.get(name))
+                arrays[name] = column_to_numpy(
+                    table.column(name), name=name, path=path, expected=declared.get(name)
+                )
             except ColumnShapeError as exc:
                 if on_bad_column is None:
                     raise
@@ -348,8 +359,10 @@ def load_columns(
         if len(shapes) > 1:  # only possible for a column meta/info.json does not declare
             first = per_file[0]
             other = next((p, a) for p, a in per_file if a[name].shape[1:] != first[1][name].shape[1:])
-            error = ColumnShapeError(f"{other[0]}: column {name}: rows have shape {other[1][name].shape[1:]}, "
-                                     f"but {first[0]} has {first[1][name].shape[1:]}")
+            error = ColumnShapeError(
+                f"{other[0]}: column {name}: rows have shape {other[1][name].shape[1:]}, "
+                f"but {first[0]} has {first[1][name].shape[1:]}"
+            )
             if on_bad_column is None:
                 raise error
             on_bad_column(other[0], name, error)
@@ -367,7 +380,9 @@ def _is_list(type_) -> bool:
     return pa.types.is_list(type_) or pa.types.is_fixed_size_list(type_) or pa.types.is_large_list(type_)
 
 
-def column_to_numpy(column, name: str = "column", path: str | Path | None = None, expected: tuple[int, ...] | None = None) -> np.ndarray:
+def column_to_numpy(
+    column, name: str = "column", path: str | Path | None = None, expected: tuple[int, ...] | None = None
+) -> np.ndarray:
     """A parquet column as numpy: (N,) for scalars, (N, *shape) for (nested) lists.
 
     Every row must have the same length at every nesting level (LeRobot's fixed-shape features) and, when
@@ -388,13 +403,20 @@ def column_to_numpy(column, name: str = "column", path: str | Path | None = None
         per_row = int(np.prod(shape)) if shape else 1
         if values.null_count:
             first = int(np.flatnonzero(values.is_null().to_numpy(zero_copy_only=False))[0])
-            raise ColumnShapeError(f"{where}: row {first // per_row} is null at nesting level {len(shape) + 1} "
-                                   f"(expected {_fmt_expected(expected)} per row)", row=first // per_row)
+            raise ColumnShapeError(
+                f"{where}: row {first // per_row} is null at nesting level {len(shape) + 1} "
+                f"(expected {_fmt_expected(expected)} per row)",
+                row=first // per_row,
+            )
         lengths = pc.list_value_length(values).to_numpy(zero_copy_only=False)
         if len(lengths) and (lengths != lengths[0]).any():
             # With a declared shape the first row that misses it is the bad one; without, the first that differs.
             want = expected[len(shape)] if expected is not None and len(expected) > len(shape) else None
-            first = int(np.flatnonzero(lengths != (want if want is not None and (lengths != want).any() else lengths[0]))[0])
+            first = int(
+                np.flatnonzero(
+                    lengths != (want if want is not None and (lengths != want).any() else lengths[0])
+                )[0]
+            )
             found = sorted({int(v) for v in np.unique(lengths)})
             level = f" at nesting level {len(shape) + 1}" if shape else ""
             raise ColumnShapeError(
@@ -402,11 +424,18 @@ def column_to_numpy(column, name: str = "column", path: str | Path | None = None
                 f"has {int(lengths[first])}); expected {_fmt_expected(expected)} per row",
                 row=first // per_row,
             )
-        shape.append(int(lengths[0]) if len(lengths) else (expected[len(shape)] if expected and len(expected) > len(shape) else 0))
+        shape.append(
+            int(lengths[0])
+            if len(lengths)
+            else (expected[len(shape)] if expected and len(expected) > len(shape) else 0)
+        )
         values = values.flatten()
     found = tuple(shape)
     if expected is not None and found != tuple(expected) and not (found == () and tuple(expected) == (1,)):
-        raise ColumnShapeError(f"{where}: rows have shape {found or '(scalar)'}, meta/info.json declares {tuple(expected)}", row=0)
+        raise ColumnShapeError(
+            f"{where}: rows have shape {found or '(scalar)'}, meta/info.json declares {tuple(expected)}",
+            row=0,
+        )
     flat = values.to_numpy(zero_copy_only=False)
     return flat if not shape else flat.reshape(n, *shape)
 

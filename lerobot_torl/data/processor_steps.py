@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import torch
 from lerobot.configs.types import PipelineFeatureType, PolicyFeature
-from lerobot.processor.pipeline import ProcessorStep, ProcessorStepRegistry
 from lerobot.processor import TransitionKey
+from lerobot.processor.pipeline import ProcessorStep, ProcessorStepRegistry
 
 from lerobot_torl.data import schema
 from lerobot_torl.data.wrench import (
@@ -67,7 +67,9 @@ def register_training_dataset(root: str | os.PathLike, fps: float) -> None:
 def wrench_std_from_stats(dataset_stats: dict | None, eps: float = NORMALIZER_EPS) -> list[float]:
     """The per-channel wrench denominator every method uses: the dataset std plus LeRobot's eps."""
     if not dataset_stats or schema.WRENCH not in dataset_stats or "std" not in dataset_stats[schema.WRENCH]:
-        raise KeyError(f"dataset stats have no '{schema.WRENCH}' std; run `torl-dataset stats` on the dataset")
+        raise KeyError(
+            f"dataset stats have no '{schema.WRENCH}' std; run `torl-dataset stats` on the dataset"
+        )
     std = np.asarray(dataset_stats[schema.WRENCH]["std"], dtype=np.float64).reshape(-1)
     if std.shape != (schema.WRENCH_DIM,):
         raise ValueError(f"'{schema.WRENCH}' std must have {schema.WRENCH_DIM} entries, got {std.shape}")
@@ -97,8 +99,10 @@ class WrenchWindowsProcessorStep(ProcessorStep):
         if self.dataset_root is not None:
             return self.dataset_root, self.fps
         if not _training_dataset:
-            raise RuntimeError("torl_wrench_windows got a batch with 'index' but knows no dataset to read wrench "
-                               "from (lerobot-train registers it through make_policy's dataset metadata)")
+            raise RuntimeError(
+                "torl_wrench_windows got a batch with 'index' but knows no dataset to read wrench "
+                "from (lerobot-train registers it through make_policy's dataset metadata)"
+            )
         return str(_training_dataset["root"]), float(_training_dataset["fps"])
 
     @property
@@ -131,7 +135,9 @@ class WrenchWindowsProcessorStep(ProcessorStep):
         if "index" not in complementary:
             return transition
         index = complementary["index"]
-        index = np.atleast_1d(index.detach().cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index))
+        index = np.atleast_1d(
+            index.detach().cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index)
+        )
         windows = self.table.windows(index)
         self._check_same_dataset(self.table.rows(index), complementary)
         std = np.asarray(self.wrench_std, dtype=np.float32)
@@ -143,7 +149,9 @@ class WrenchWindowsProcessorStep(ProcessorStep):
         observation[WRENCH_HISTORY] = torch.from_numpy(np.ascontiguousarray(history, dtype=np.float32))
         observation[WRENCH_HISTORY_IS_PAD] = torch.from_numpy(windows.history_is_pad.copy())
         complementary = dict(complementary)
-        complementary[WRENCH_FUTURE_RESIDUAL] = torch.from_numpy(np.ascontiguousarray(residual, dtype=np.float32))
+        complementary[WRENCH_FUTURE_RESIDUAL] = torch.from_numpy(
+            np.ascontiguousarray(residual, dtype=np.float32)
+        )
         complementary[WRENCH_FUTURE_RESIDUAL_IS_PAD] = torch.from_numpy(windows.future_is_pad.copy())
         transition[TransitionKey.OBSERVATION] = observation
         transition[TransitionKey.COMPLEMENTARY_DATA] = complementary

@@ -87,7 +87,9 @@ class SchemaOptions:
         if len(self.image_shape) != 3 or self.image_shape[2] != 3:
             raise ValueError(f"image_shape must be (H, W, 3), got {self.image_shape}")
         if not valid_stage_labels(self.stage_labels):
-            raise ValueError(f"stage_labels must be a non-empty list of unique names, got {self.stage_labels}")
+            raise ValueError(
+                f"stage_labels must be a non-empty list of unique names, got {self.stage_labels}"
+            )
 
 
 def make_features(options: SchemaOptions = SchemaOptions()) -> dict[str, dict]:
@@ -108,7 +110,11 @@ def make_features(options: SchemaOptions = SchemaOptions()) -> dict[str, dict]:
     }
     if options.include_taxels:
         for pad in PADS:
-            features[tactile_key(pad)] = {"dtype": "float32", "shape": TAXEL_SHAPE, "names": list(TAXEL_NAMES)}
+            features[tactile_key(pad)] = {
+                "dtype": "float32",
+                "shape": TAXEL_SHAPE,
+                "names": list(TAXEL_NAMES),
+            }
     features[ACTION] = {"dtype": "float32", "shape": (ACTION_DIM,), "names": list(ACTION_NAMES)}
     features[IS_INTERVENTION] = {
         "dtype": "float32",
@@ -116,7 +122,12 @@ def make_features(options: SchemaOptions = SchemaOptions()) -> dict[str, dict]:
         "names": ["is_intervention"],
         LABELS_KEY: list(CONTROL_SOURCES),
     }
-    features[STAGE] = {"dtype": "int64", "shape": (1,), "names": ["stage"], LABELS_KEY: list(options.stage_labels)}
+    features[STAGE] = {
+        "dtype": "int64",
+        "shape": (1,),
+        "names": ["stage"],
+        LABELS_KEY: list(options.stage_labels),
+    }
     features[REWARD] = {"dtype": "float32", "shape": (1,), "names": ["reward"]}
     features[DONE] = {"dtype": "bool", "shape": (1,), "names": ["done"]}
     return features

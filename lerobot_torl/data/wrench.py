@@ -33,7 +33,9 @@ def history_offsets_s(history_len: int = HISTORY_LEN, window_s: float = HISTORY_
     return -spacing * np.arange(history_len - 1, -1, -1, dtype=np.float64)
 
 
-def sample_series(series: np.ndarray, first: int, last: int, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def sample_series(
+    series: np.ndarray, first: int, last: int, positions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Linearly interpolate ``series`` (N, D) at fractional row ``positions`` inside rows [first, last].
 
     Positions outside the episode are clamped to its first/last row and flagged ``True`` in the
@@ -117,8 +119,12 @@ class WrenchWindowTable:
         rows = self.rows(indices)
         first = self.first_row[rows][:, None]
         last = self.last_row[rows][:, None]
-        history, history_is_pad = sample_series(self.wrench, first, last, rows[:, None] + self.history_steps[None])
-        future, future_is_pad = sample_series(self.wrench, first, last, rows[:, None] + self.future_steps[None])
+        history, history_is_pad = sample_series(
+            self.wrench, first, last, rows[:, None] + self.history_steps[None]
+        )
+        future, future_is_pad = sample_series(
+            self.wrench, first, last, rows[:, None] + self.future_steps[None]
+        )
         return WrenchWindows(self.wrench[rows], history, history_is_pad, future, future_is_pad)
 
 
@@ -126,7 +132,9 @@ class WrenchHistoryBuffer:
     """Rolling wrench history for deployment: ``push`` one sample per control step, ``history()`` reads
     the J samples exactly as ``WrenchWindowTable`` would for the same episode. ``reset`` at episode start."""
 
-    def __init__(self, fps: float, history_len: int = HISTORY_LEN, history_window_s: float = HISTORY_WINDOW_S):
+    def __init__(
+        self, fps: float, history_len: int = HISTORY_LEN, history_window_s: float = HISTORY_WINDOW_S
+    ):
         self.history_steps = history_offsets_s(history_len, history_window_s) * fps
         self.capacity = int(np.ceil(-self.history_steps[0])) + 2
         self._samples: list[np.ndarray] = []

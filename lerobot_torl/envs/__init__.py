@@ -16,8 +16,12 @@ from lerobot_torl.envs.ids import EPISODE_STEPS, GYM_NAMESPACE, TASK_IDS, gym_id
 
 for _task, _name in TASK_IDS.items():
     if gym_id(_task) not in gym.registry:
-        gym.register(id=gym_id(_task), entry_point="lerobot_torl.envs.latchbox_env:LatchBoxEnv",
-                     kwargs={"task": _task}, max_episode_steps=EPISODE_STEPS[_task])
+        gym.register(
+            id=gym_id(_task),
+            entry_point="lerobot_torl.envs.latchbox_env:LatchBoxEnv",
+            kwargs={"task": _task},
+            max_episode_steps=EPISODE_STEPS[_task],
+        )
 
 
 def __getattr__(name: str):

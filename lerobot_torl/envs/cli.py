@@ -18,18 +18,26 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_torl.envs.tasks import TASKS
 from lerobot_torl.envs.ids import SIM_ROBOT_TYPE
+from lerobot_torl.envs.tasks import TASKS
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
-def _make_env(task: str, image_size, taxels: bool, realism: bool, pixels: bool = True, randomize: bool = True):
+def _make_env(
+    task: str, image_size, taxels: bool, realism: bool, pixels: bool = True, randomize: bool = True
+):
     from lerobot_torl.envs.latchbox_env import LatchBoxEnv
 
-    return LatchBoxEnv(task, obs_type="pixels_agent_pos" if pixels else "agent_pos", image_size=tuple(image_size),
-                       include_tactile=taxels, include_environment_state=True, sensor_realism=realism,
-                       randomize=randomize)
+    return LatchBoxEnv(
+        task,
+        obs_type="pixels_agent_pos" if pixels else "agent_pos",
+        image_size=tuple(image_size),
+        include_tactile=taxels,
+        include_environment_state=True,
+        sensor_realism=realism,
+        randomize=randomize,
+    )
 
 
 def run_episode(env, expert, seed: int, on_step=None) -> dict:
@@ -57,23 +65,36 @@ def cmd_record(args) -> int:
     from lerobot_torl.data.io import DatasetWriter
     from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
 
-    options = schema.SchemaOptions(image_shape=(args.image_size[0], args.image_size[1], 3),
-                                   use_videos=not args.no_videos, include_taxels=args.taxels)
-    env = _make_env(args.task, args.image_size, args.taxels, realism=not args.no_realism, randomize=not args.no_randomize)
+    options = schema.SchemaOptions(
+        image_shape=(args.image_size[0], args.image_size[1], 3),
+        use_videos=not args.no_videos,
+        include_taxels=args.taxels,
+    )
+    env = _make_env(
+        args.task, args.image_size, args.taxels, realism=not args.no_realism, randomize=not args.no_randomize
+    )
     expert = ScriptedExpert(args.task, Imperfection.none() if args.clean_expert else Imperfection())
     repo_id = args.repo_id or f"local/latchbox_{args.task}"
     saved, attempts, failures = 0, 0, {}
     progress = tqdm(total=args.episodes, desc=f"record {args.task}", unit="ep")
-    with DatasetWriter(args.out, repo_id, options, robot_type=SIM_ROBOT_TYPE, overwrite=args.overwrite) as writer:
+    with DatasetWriter(
+        args.out, repo_id, options, robot_type=SIM_ROBOT_TYPE, overwrite=args.overwrite
+    ) as writer:
         while saved < args.episodes and attempts < args.max_attempts:
             seed = args.seed + attempts
             attempts += 1
 
             def on_step(obs, action, info, reward, done):
                 frame = schema.Frame(
-                    state=obs["agent_pos"], wrench=obs["wrench"], action=action, images=dict(obs["pixels"]),
-                    taxels=dict(obs["tactile"]) if args.taxels else None, is_intervention=True,
-                    stage=info["stage"], reward=reward, done=done,
+                    state=obs["agent_pos"],
+                    wrench=obs["wrench"],
+                    action=action,
+                    images=dict(obs["pixels"]),
+                    taxels=dict(obs["tactile"]) if args.taxels else None,
+                    is_intervention=True,
+                    stage=info["stage"],
+                    reward=reward,
+                    done=done,
                 )
                 writer.add_frame(frame, task=env.task_description)
 
@@ -88,8 +109,10 @@ def cmd_record(args) -> int:
             progress.set_postfix(attempts=attempts, failed=sum(failures.values()))
         progress.close()
         if saved < args.episodes:
-            raise SystemExit(f"torl-sim record: only {saved}/{args.episodes} successful episodes in {attempts} attempts "
-                             f"(failures: {failures}); nothing was written to {args.out}")
+            raise SystemExit(
+                f"torl-sim record: only {saved}/{args.episodes} successful episodes in {attempts} attempts "
+                f"(failures: {failures}); nothing was written to {args.out}"
+            )
     env.close()
     print(f"wrote {saved} episodes to {args.out} ({attempts} attempts, failures: {failures or 'none'})")
     if args.push:
@@ -136,37 +159,62 @@ def cmd_expert(args) -> int:
     for k in tqdm(range(args.episodes), desc=f"expert {args.task}", unit="ep"):
         info = run_episode(env, expert, args.seed + k)
         results.append(info)
-        tqdm.write(f"seed {args.seed + k}: {'success' if info['is_success'] else info['failure'] or 'timeout'} "
-                   f"(max fingertip force {info['max_fingertip_force']:.1f} N)")
+        tqdm.write(
+            f"seed {args.seed + k}: {'success' if info['is_success'] else info['failure'] or 'timeout'} "
+            f"(max fingertip force {info['max_fingertip_force']:.1f} N)"
+        )
     rate = np.mean([r["is_success"] for r in results])
     print(f"{args.task}: success {rate:.0%} over {args.episodes} seeds")
     return EXIT_OK
 
 
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="torl-sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="torl-sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("record", help="record scripted demonstrations as a LeRobot v3 dataset in the project schema")
+    p = sub.add_parser(
+        "record", help="record scripted demonstrations as a LeRobot v3 dataset in the project schema"
+    )
     p.add_argument("--task", required=True, choices=TASKS)
     p.add_argument("--episodes", type=int, required=True, help="number of (successful) episodes to write")
     p.add_argument("--out", required=True, help="dataset directory (written atomically)")
-    p.add_argument("--image-size", type=int, nargs=2, default=[96, 128], metavar=("H", "W"), help="camera resolution (default 96 128)")
+    p.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        default=[96, 128],
+        metavar=("H", "W"),
+        help="camera resolution (default 96 128)",
+    )
     p.add_argument("--taxels", action="store_true", help="also store the 2 x (8, 6, 3) taxel arrays")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode k uses seed + k (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the first episode; episode k uses seed + k (default 0)"
+    )
     p.add_argument("--repo-id", default=None, help="dataset repo id (default local/latchbox_<task>)")
     p.add_argument("--no-videos", action="store_true", help="store PNG frames instead of MP4 videos")
-    p.add_argument("--no-realism", action="store_true", help="clean fingertip signals (no noise, drift, quantisation)")
-    p.add_argument("--no-randomize", action="store_true",
-                   help="nominal scene: start poses and physics at their nominal values (lerobot-eval's "
-                        "--env.randomize=false, tasks.Randomization); the learnability ladder's R0 rung "
-                        "(docs/reference.md)")
-    p.add_argument("--clean-expert", action="store_true", help="perfect expert (default: imperfect, teleoperation-like)")
+    p.add_argument(
+        "--no-realism", action="store_true", help="clean fingertip signals (no noise, drift, quantisation)"
+    )
+    p.add_argument(
+        "--no-randomize",
+        action="store_true",
+        help="nominal scene: start poses and physics at their nominal values (lerobot-eval's "
+        "--env.randomize=false, tasks.Randomization); the learnability ladder's R0 rung "
+        "(docs/reference.md)",
+    )
+    p.add_argument(
+        "--clean-expert", action="store_true", help="perfect expert (default: imperfect, teleoperation-like)"
+    )
     p.add_argument("--keep-failures", action="store_true", help="also keep episodes that did not succeed")
-    p.add_argument("--max-attempts", type=int, default=None, help="episodes to try at most (default 2 x --episodes + 5)")
+    p.add_argument(
+        "--max-attempts", type=int, default=None, help="episodes to try at most (default 2 x --episodes + 5)"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    p.add_argument("--push", action="store_true", help="push to the Hugging Face Hub as --repo-id after writing")
+    p.add_argument(
+        "--push", action="store_true", help="push to the Hugging Face Hub as --repo-id after writing"
+    )
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("render", help="save one picture per camera of a task (the expert a few steps in)")

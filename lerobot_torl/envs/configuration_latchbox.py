@@ -41,7 +41,9 @@ class TorlLatchBoxEnv(EnvConfig):
 
     def __post_init__(self) -> None:
         if self.task not in TASK_IDS:
-            raise ConfigError(f"--env.task={self.task!r} is not a latch-box task; expected one of {list(TASK_IDS)}")
+            raise ConfigError(
+                f"--env.task={self.task!r} is not a latch-box task; expected one of {list(TASK_IDS)}"
+            )
         if self.fps != schema.FPS:
             raise ConfigError(f"--env.fps must be {schema.FPS} (the twin's control rate), got {self.fps}")
         check_range("--env.episode_length", self.episode_length, low=1, allow_none=True)
@@ -52,7 +54,10 @@ class TorlLatchBoxEnv(EnvConfig):
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(schema.ACTION_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(schema.STATE_DIM,)),
             "wrench": PolicyFeature(type=FeatureType.STATE, shape=(schema.WRENCH_DIM,)),
-            **{f"pixels/{cam}": PolicyFeature(type=FeatureType.VISUAL, shape=image_shape) for cam in schema.CAMERAS},
+            **{
+                f"pixels/{cam}": PolicyFeature(type=FeatureType.VISUAL, shape=image_shape)
+                for cam in schema.CAMERAS
+            },
         }
         self.features_map = {
             ACTION: ACTION,

@@ -57,8 +57,14 @@ def _pad_normal(wrench: np.ndarray) -> float:
 class ScriptedExpert:
     """``act(obs) -> action``; ``reset(seed)`` before each episode. Works on one env (not batched)."""
 
-    def __init__(self, task: str, imperfection: Imperfection = Imperfection(), seed: int | None = None,
-                 layout: SceneLayout = SceneLayout(), force_feedback: bool = True) -> None:
+    def __init__(
+        self,
+        task: str,
+        imperfection: Imperfection = Imperfection(),
+        seed: int | None = None,
+        layout: SceneLayout = SceneLayout(),
+        force_feedback: bool = True,
+    ) -> None:
         self.task = task
         self.imperfection = imperfection
         self.layout = layout
@@ -78,7 +84,9 @@ class ScriptedExpert:
     # ------------------------------------------------------------------ public
     def act(self, obs: dict) -> np.ndarray:
         if "environment_state" not in obs:
-            raise KeyError("ScriptedExpert needs obs['environment_state'] (make the env with include_environment_state=True)")
+            raise KeyError(
+                "ScriptedExpert needs obs['environment_state'] (make the env with include_environment_state=True)"
+            )
         if not self.force_feedback:  # touch-blind: any read of the fingertips fails loudly instead of leaking
             obs = {k: v for k, v in obs.items() if k not in ("wrench", "tactile")}
         self.obs = obs
@@ -128,8 +136,17 @@ class ScriptedExpert:
         """Where the expert means the tool to be (command minus the learned friction offset)."""
         return self.kin.forward(self._q_cmd)[0] - self._bias
 
-    def move(self, target, yaw: float, speed: float = 0.12, opening: float | None = None, tol: float = 0.004,
-             max_steps: int = 40, settle: bool = True, track: bool = False) -> Iterator[np.ndarray]:
+    def move(
+        self,
+        target,
+        yaw: float,
+        speed: float = 0.12,
+        opening: float | None = None,
+        tol: float = 0.004,
+        max_steps: int = 40,
+        settle: bool = True,
+        track: bool = False,
+    ) -> Iterator[np.ndarray]:
         """Straight-line tool motion to ``target`` with heading ``yaw``; gripper to ``opening`` on the way.
 
         Joint friction leaves the real and simulated arm a few mm short of a target, so while settling the
@@ -170,8 +187,9 @@ class ScriptedExpert:
             self._q_cmd, _ = self.kin.solve(target + self._bias, rotation, self._q_cmd, iterations=20)
             yield self._action()
 
-    def servo_down(self, start, depth: float, yaw: float, xy_error, speed: float = 0.03,
-                   max_steps: int = 60) -> Iterator[np.ndarray]:
+    def servo_down(
+        self, start, depth: float, yaw: float, xy_error, speed: float = 0.03, max_steps: int = 60
+    ) -> Iterator[np.ndarray]:
         """Lower the tool by ``depth`` while servoing the held object's xy onto its goal (``xy_error()``)."""
         rotation = grasp_rotation(yaw)
         point = np.asarray(start, float).copy()
@@ -219,10 +237,14 @@ class ScriptedExpert:
             if force >= target_force:
                 break
             # Opening error becomes squeeze force at the gripper's stiffness: close in small steps.
-            self._opening = max(0.0, self._opening - (GRIP_CLOSE_STEP if force < 0.3 * target_force else 0.0005))
+            self._opening = max(
+                0.0, self._opening - (GRIP_CLOSE_STEP if force < 0.3 * target_force else 0.0005)
+            )
             yield self._action()
 
-    def _holding(self, position: np.ndarray, width: float, min_force: float = 1.0, radius: float = 0.03) -> bool:
+    def _holding(
+        self, position: np.ndarray, width: float, min_force: float = 1.0, radius: float = 0.03
+    ) -> bool:
         """Both pads press on something near ``position``: the object is already in the hand.
 
         Open loop the fingers' opening stands in for the pads: stopped at about the object's ``width``.
@@ -255,7 +277,7 @@ class ScriptedExpert:
     def _episode(self) -> Iterator[np.ndarray]:
         order = ["coffee_cup", "latch", "egg"] if self.task == "full_task" else [self.task]
         if self.task == "full_task":  # (re)start at the subtask the scene is at
-            order = order[min(int(round(self._get("active_subtask")[0])), len(order) - 1):]
+            order = order[min(int(round(self._get("active_subtask")[0])), len(order) - 1) :]
         for name in order:
             self.subtask = name
             self.phase = name
@@ -296,14 +318,15 @@ class ScriptedExpert:
             self.phase = "cup/transfer"
             yield from self.move(above, hyaw, speed=0.10, tol=0.002)
             cup = self._get("cup.x", "cup.y", "cup.z")
-            correction = (seat[:2] - cup[:2])
+            correction = seat[:2] - cup[:2]
             above = above + np.r_[correction, 0.0]
             yield from self.move(above, hyaw, speed=0.03, tol=0.0015)
             self.phase = "cup/insert"
             cup_bottom = self._cup_bottom()
             hung = False
-            for action in self.servo_down(above, cup_bottom[2] - (seat[2] - 0.003), hyaw,
-                                          lambda: seat[:2] - self._cup_bottom()[:2]):
+            for action in self.servo_down(
+                above, cup_bottom[2] - (seat[2] - 0.003), hyaw, lambda: seat[:2] - self._cup_bottom()[:2]
+            ):
                 yield action
                 bottom = self._cup_bottom()
                 if not self.force_feedback:
@@ -325,14 +348,17 @@ class ScriptedExpert:
             if np.linalg.norm(axis[:2]) < np.sin(np.deg2rad(1.0)):
                 break
             self._bias[:2] = np.clip(self._bias[:2] - 0.5 * axis[:2] * (2 * lay.cup_half_height), -0.02, 0.02)
-            self._q_cmd, _ = self.kin.solve(self._tcp_goal + self._bias, grasp_rotation(hyaw), self._q_cmd,
-                                            iterations=20)
+            self._q_cmd, _ = self.kin.solve(
+                self._tcp_goal + self._bias, grasp_rotation(hyaw), self._q_cmd, iterations=20
+            )
             yield self._action()
         self.phase = "cup/release"
         yield from self.set_opening(2 * lay.cup_radius + 0.025, steps=6)
         yield from self.hold(3)
         tcp = self._cmd_tcp()
-        yield from self.move(tcp - 0.07 * grasp_rotation(hyaw)[:, 2] + np.array([0, 0, 0.03]), hyaw, speed=0.10)
+        yield from self.move(
+            tcp - 0.07 * grasp_rotation(hyaw)[:, 2] + np.array([0, 0, 0.03]), hyaw, speed=0.10
+        )
         yield from self.hold(12)
 
     def _cup_axis(self) -> np.ndarray:
@@ -354,7 +380,9 @@ class ScriptedExpert:
 
         def bar_at(theta: float) -> np.ndarray:
             ct, st = np.cos(theta), np.sin(theta)
-            return hinge + np.array([rel[0], closed[0] * ct + closed[1] * st, -closed[0] * st + closed[1] * ct])
+            return hinge + np.array(
+                [rel[0], closed[0] * ct + closed[1] * st, -closed[0] * st + closed[1] * ct]
+            )
 
         grip_point = bar_at(angle) + np.array([0, 0, 0.003]) + self._jitter() * np.array([0.5, 0.3, 0.3])
         approach = grip_point - 0.05 * grasp_rotation(yaw)[:, 2]
@@ -375,7 +403,9 @@ class ScriptedExpert:
         while theta > 0.12:
             theta = max(0.12, theta - step)
             point = bar_at(theta) + np.array([0, 0, 0.003])
-            self._q_cmd, _ = self.kin.solve(point + self._bias, grasp_rotation(yaw), self._q_cmd, iterations=20)
+            self._q_cmd, _ = self.kin.solve(
+                point + self._bias, grasp_rotation(yaw), self._q_cmd, iterations=20
+            )
             yield self._action()
         self.phase = "latch/press"
         # Press along the closing arc and past it; stop when the lever clicks (force drop) or after a limit.
@@ -386,7 +416,9 @@ class ScriptedExpert:
         for _ in range(40):
             depth = min(depth + 0.0015, max_depth)
             point = bar_at(0.0) + np.array([0, 0, 0.003 - depth])
-            self._q_cmd, _ = self.kin.solve(point + self._bias, grasp_rotation(yaw), self._q_cmd, iterations=20)
+            self._q_cmd, _ = self.kin.solve(
+                point + self._bias, grasp_rotation(yaw), self._q_cmd, iterations=20
+            )
             yield self._action()
             lever_down = float(self._get("latch.angle")[0]) < 0.03
             if not self.force_feedback:
@@ -443,5 +475,7 @@ class ScriptedExpert:
         yield from self.set_opening(2 * lay.egg_radii[0] + 0.02, steps=6)
         yield from self.hold(3)
         tcp = self._cmd_tcp()
-        yield from self.move(tcp - 0.06 * grasp_rotation(hyaw)[:, 2] + np.array([0, 0, 0.02]), hyaw, speed=0.08)
+        yield from self.move(
+            tcp - 0.06 * grasp_rotation(hyaw)[:, 2] + np.array([0, 0, 0.02]), hyaw, speed=0.08
+        )
         yield from self.hold(12)

@@ -4,8 +4,12 @@ loader (no mujoco, no torch): the EnvConfig and the gym registration both read i
 from __future__ import annotations
 
 GYM_NAMESPACE = "lerobot_torl"
-TASK_IDS = {"coffee_cup": "LatchBox-CoffeeCup-v0", "latch": "LatchBox-Latch-v0", "egg": "LatchBox-Egg-v0",
-            "full_task": "LatchBox-FullTask-v0"}
+TASK_IDS = {
+    "coffee_cup": "LatchBox-CoffeeCup-v0",
+    "latch": "LatchBox-Latch-v0",
+    "egg": "LatchBox-Egg-v0",
+    "full_task": "LatchBox-FullTask-v0",
+}
 # meta/info.json robot_type of a twin recording: the rig's name would let a sim dataset pass for real-robot data.
 SIM_ROBOT_TYPE = "piper_pika_sim"
 EPISODE_STEPS = {"coffee_cup": 400, "latch": 400, "egg": 400, "full_task": 1200}  # 20 s / 60 s at 20 Hz

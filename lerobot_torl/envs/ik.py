@@ -11,7 +11,6 @@ import numpy as np
 
 from lerobot_torl.envs.model import ARM_JOINTS, arm_joint_limits, build_model
 
-
 GRASP_PITCH = 0.65  # rad; the Piper's +-70 deg wrist reaches straight-down grasps only below ~0.11 m
 
 
@@ -43,10 +42,20 @@ class PiperKinematics:
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self.data.qpos[:6] = q
         mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self.site_id].copy(), self.data.site_xmat[self.site_id].reshape(3, 3).copy()
+        return self.data.site_xpos[self.site_id].copy(), self.data.site_xmat[self.site_id].reshape(
+            3, 3
+        ).copy()
 
-    def solve(self, position: np.ndarray, rotation: np.ndarray, q_init: np.ndarray, iterations: int = 60,
-              tolerance: float = 2e-4, damping: float = 1e-3, orientation_weight: float = 0.3) -> tuple[np.ndarray, float]:
+    def solve(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        q_init: np.ndarray,
+        iterations: int = 60,
+        tolerance: float = 2e-4,
+        damping: float = 1e-3,
+        orientation_weight: float = 0.3,
+    ) -> tuple[np.ndarray, float]:
         """Joint angles reaching ``position``/``rotation`` from ``q_init``; returns (q, position error in m)."""
         q = np.clip(np.asarray(q_init, float).copy(), self.limits[:, 0], self.limits[:, 1])
         err_norm = np.inf
@@ -55,9 +64,13 @@ class PiperKinematics:
             err_pos = position - pos
             # Orientation error: 0.5 * sum_i (current axis i) x (target axis i), written out (hot loop).
             a, b = mat, rotation
-            err_rot = 0.5 * np.array([
-                (a[1] * b[2] - a[2] * b[1]).sum(), (a[2] * b[0] - a[0] * b[2]).sum(), (a[0] * b[1] - a[1] * b[0]).sum()
-            ])
+            err_rot = 0.5 * np.array(
+                [
+                    (a[1] * b[2] - a[2] * b[1]).sum(),
+                    (a[2] * b[0] - a[0] * b[2]).sum(),
+                    (a[0] * b[1] - a[1] * b[0]).sum(),
+                ]
+            )
             err_norm = float(np.linalg.norm(err_pos))
             if err_norm < tolerance and np.linalg.norm(err_rot) < 5 * tolerance / 0.05:
                 break

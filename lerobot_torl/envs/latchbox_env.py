@@ -26,11 +26,36 @@ from lerobot_torl.envs.tasks import TASKS, LatchBoxTask, Randomization
 
 OBS_TYPES = ("pixels_agent_pos", "agent_pos")
 ENV_STATE_NAMES = (
-    "cup.x", "cup.y", "cup.z", "cup.qw", "cup.qx", "cup.qy", "cup.qz",
-    "cup_holder.x", "cup_holder.y", "cup_holder.z",
-    "latch.angle", "latch_bar.x", "latch_bar.y", "latch_bar.z", "latch_hinge.x", "latch_hinge.y", "latch_hinge.z",
-    "egg.x", "egg.y", "egg.z", "egg.qw", "egg.qx", "egg.qy", "egg.qz",
-    "egg_holder.x", "egg_holder.y", "egg_holder.z", "egg_cradle.x", "egg_cradle.y", "egg_cradle.z",
+    "cup.x",
+    "cup.y",
+    "cup.z",
+    "cup.qw",
+    "cup.qx",
+    "cup.qy",
+    "cup.qz",
+    "cup_holder.x",
+    "cup_holder.y",
+    "cup_holder.z",
+    "latch.angle",
+    "latch_bar.x",
+    "latch_bar.y",
+    "latch_bar.z",
+    "latch_hinge.x",
+    "latch_hinge.y",
+    "latch_hinge.z",
+    "egg.x",
+    "egg.y",
+    "egg.z",
+    "egg.qw",
+    "egg.qx",
+    "egg.qy",
+    "egg.qz",
+    "egg_holder.x",
+    "egg_holder.y",
+    "egg_holder.z",
+    "egg_cradle.x",
+    "egg_cradle.y",
+    "egg_cradle.z",
     "active_subtask",
 )
 READY_TCP = np.array([0.26, 0.0, 0.16])  # start pose of the tool centre point, above the middle of the table
@@ -39,7 +64,9 @@ READY_OPENING = 0.07
 
 def ready_pose() -> np.ndarray:
     kin = PiperKinematics()
-    q, err = kin.solve(READY_TCP, grasp_rotation(0.0), np.array([0.0, 1.57, -1.3485, 0.0, 0.0, 0.0]), iterations=200)
+    q, err = kin.solve(
+        READY_TCP, grasp_rotation(0.0), np.array([0.0, 1.57, -1.3485, 0.0, 0.0, 0.0]), iterations=200
+    )
     if err > 1e-3:
         raise RuntimeError(f"ready pose unreachable (error {err:.4f} m)")
     return q
@@ -71,7 +98,11 @@ class LatchBoxEnv(gym.Env):
             raise ValueError(f"cameras {unknown} do not exist; the rig has {list(CAMERAS)}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}; only 'rgb_array' is supported")
-        realism = sensor_realism if isinstance(sensor_realism, SensorRealism) else SensorRealism(enabled=bool(sensor_realism))
+        realism = (
+            sensor_realism
+            if isinstance(sensor_realism, SensorRealism)
+            else SensorRealism(enabled=bool(sensor_realism))
+        )
         rand = randomize if isinstance(randomize, Randomization) else Randomization(enabled=bool(randomize))
         self.task_name = task
         self.obs_type = obs_type
@@ -82,8 +113,14 @@ class LatchBoxEnv(gym.Env):
         self.terminate_on_failure = terminate_on_failure
         self.render_mode = render_mode
         self.render_size = tuple(int(v) for v in render_size)
-        self.physics = LatchBoxPhysics(SceneLayout(), realism, image_size=(max(self.image_size[0], self.render_size[0]),
-                                                                           max(self.image_size[1], self.render_size[1])))
+        self.physics = LatchBoxPhysics(
+            SceneLayout(),
+            realism,
+            image_size=(
+                max(self.image_size[0], self.render_size[0]),
+                max(self.image_size[1], self.render_size[1]),
+            ),
+        )
         self.task_logic = LatchBoxTask(task, rand)
         self.task = task  # LeRobot reads env.task / env.task_description
         self.task_description = self.task_logic.description
@@ -99,13 +136,13 @@ class LatchBoxEnv(gym.Env):
             "wrench": gym.spaces.Box(-np.inf, np.inf, (schema.WRENCH_DIM,), np.float32),
         }
         if obs_type == "pixels_agent_pos":
-            spaces["pixels"] = gym.spaces.Dict({
-                cam: gym.spaces.Box(0, 255, (*self.image_size, 3), np.uint8) for cam in self.cameras
-            })
+            spaces["pixels"] = gym.spaces.Dict(
+                {cam: gym.spaces.Box(0, 255, (*self.image_size, 3), np.uint8) for cam in self.cameras}
+            )
         if include_tactile:
-            spaces["tactile"] = gym.spaces.Dict({
-                pad: gym.spaces.Box(-np.inf, np.inf, schema.TAXEL_SHAPE, np.float32) for pad in schema.PADS
-            })
+            spaces["tactile"] = gym.spaces.Dict(
+                {pad: gym.spaces.Box(-np.inf, np.inf, schema.TAXEL_SHAPE, np.float32) for pad in schema.PADS}
+            )
         if include_environment_state:
             spaces["environment_state"] = gym.spaces.Box(-np.inf, np.inf, (len(ENV_STATE_NAMES),), np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
@@ -128,7 +165,9 @@ class LatchBoxEnv(gym.Env):
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (schema.ACTION_DIM,):
-            raise ValueError(f"action must have {schema.ACTION_DIM} values {list(schema.ACTION_NAMES)}, got {action.shape}")
+            raise ValueError(
+                f"action must have {schema.ACTION_DIM} values {list(schema.ACTION_NAMES)}, got {action.shape}"
+            )
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action contains non-finite values: {action}")
         action = np.clip(action, self.action_space.low, self.action_space.high)
@@ -169,9 +208,14 @@ class LatchBoxEnv(gym.Env):
         p = self.physics
         d = p.data
         values = np.r_[
-            d.qpos[p.cup_qpos: p.cup_qpos + 7], p.site_pos("cup_holder_seat"),
-            p.latch_angle, p.site_pos("latch_bar_center"), d.body("latch").xpos,
-            d.qpos[p.egg_qpos: p.egg_qpos + 7], p.site_pos("egg_holder_seat"), p.site_pos("egg_cradle_seat"),
+            d.qpos[p.cup_qpos : p.cup_qpos + 7],
+            p.site_pos("cup_holder_seat"),
+            p.latch_angle,
+            p.site_pos("latch_bar_center"),
+            d.body("latch").xpos,
+            d.qpos[p.egg_qpos : p.egg_qpos + 7],
+            p.site_pos("egg_holder_seat"),
+            p.site_pos("egg_cradle_seat"),
             float(self.task_logic.active),
         ]
         return values.astype(np.float32)

@@ -16,8 +16,20 @@ from lerobot_torl.envs.model import ARM_JOINTS, PADS, GripperParams, SceneLayout
 from lerobot_torl.envs.sensing import PadSensors, SensorRealism, SensorStream
 
 # Contact categories: geoms are grouped so a control step can summarise "who pushes whom, how hard".
-CATEGORIES = ("none", "left_pad", "right_pad", "gripper", "table", "cup_holder", "latch_box", "egg_holder",
-              "egg_cradle", "cup", "egg", "latch")
+CATEGORIES = (
+    "none",
+    "left_pad",
+    "right_pad",
+    "gripper",
+    "table",
+    "cup_holder",
+    "latch_box",
+    "egg_holder",
+    "egg_cradle",
+    "cup",
+    "egg",
+    "latch",
+)
 CAT = {name: i for i, name in enumerate(CATEGORIES)}
 STATIC_CATEGORIES = [CAT[n] for n in ("table", "cup_holder", "latch_box", "egg_holder", "egg_cradle")]
 GRIPPER_CATEGORIES = [CAT[n] for n in ("left_pad", "right_pad", "gripper")]
@@ -69,8 +81,14 @@ class PhysicsParams:
 class LatchBoxPhysics:
     """The compiled model plus everything that runs between physics steps."""
 
-    def __init__(self, layout: SceneLayout = SceneLayout(), realism: SensorRealism = SensorRealism(),
-                 timestep: float = 0.0025, control_dt: float = 0.05, image_size: tuple[int, int] = (96, 128)) -> None:
+    def __init__(
+        self,
+        layout: SceneLayout = SceneLayout(),
+        realism: SensorRealism = SensorRealism(),
+        timestep: float = 0.0025,
+        control_dt: float = 0.05,
+        image_size: tuple[int, int] = (96, 128),
+    ) -> None:
         n_substeps = control_dt / timestep
         if abs(n_substeps - round(n_substeps)) > 1e-6:
             raise ValueError(f"control_dt {control_dt} must be a multiple of timestep {timestep}")
@@ -94,7 +112,9 @@ class LatchBoxPhysics:
         self.tcp_site = m.site("tcp").id
         self.geom_category = self._categorise_geoms()
         self.cup_holder_walls = [g for g in range(m.ngeom) if m.geom(g).name.startswith("cup_holder_wall_")]
-        self._wall_angles = np.array([np.arctan2(m.geom_pos[g][1], m.geom_pos[g][0]) for g in self.cup_holder_walls])
+        self._wall_angles = np.array(
+            [np.arctan2(m.geom_pos[g][1], m.geom_pos[g][0]) for g in self.cup_holder_walls]
+        )
         self._wall_half_thickness = m.geom_size[self.cup_holder_walls[0]][0]
         self._base_friction = m.geom_friction.copy()
         self._base_mass = m.body_mass.copy()
@@ -110,10 +130,20 @@ class LatchBoxPhysics:
 
     def _categorise_geoms(self) -> np.ndarray:
         m = self.model
-        prefixes = [("left_pad", "left_pad"), ("right_pad", "right_pad"), ("gripper", "gripper"), ("table", "table"),
-                    ("cup_holder", "cup_holder"), ("latch_box", "latch_box"), ("latch_keeper", "latch_box"),
-                    ("egg_holder", "egg_holder"), ("egg_cradle", "egg_cradle"), ("cup", "cup"), ("egg", "egg"),
-                    ("latch", "latch")]
+        prefixes = [
+            ("left_pad", "left_pad"),
+            ("right_pad", "right_pad"),
+            ("gripper", "gripper"),
+            ("table", "table"),
+            ("cup_holder", "cup_holder"),
+            ("latch_box", "latch_box"),
+            ("latch_keeper", "latch_box"),
+            ("egg_holder", "egg_holder"),
+            ("egg_cradle", "egg_cradle"),
+            ("cup", "cup"),
+            ("egg", "egg"),
+            ("latch", "latch"),
+        ]
         category = np.zeros(m.ngeom, dtype=int)
         for g in range(m.ngeom):
             name = m.geom(g).name
@@ -250,7 +280,9 @@ class LatchBoxPhysics:
 
     def _body_velocity(self, name: str) -> np.ndarray:
         vel = np.zeros(6)  # (angular, linear), world-aligned
-        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.model.body(name).id, vel, 0)
+        mujoco.mj_objectVelocity(
+            self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.model.body(name).id, vel, 0
+        )
         return vel
 
     @property
@@ -258,5 +290,5 @@ class LatchBoxPhysics:
         return self.data.site_xpos[self.tcp_site].copy()
 
     def set_free_body(self, qpos_adr: int, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
-        self.data.qpos[qpos_adr: qpos_adr + 3] = pos
-        self.data.qpos[qpos_adr + 3: qpos_adr + 7] = quat
+        self.data.qpos[qpos_adr : qpos_adr + 3] = pos
+        self.data.qpos[qpos_adr + 3 : qpos_adr + 7] = quat

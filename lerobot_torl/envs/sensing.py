@@ -27,7 +27,9 @@ class SensorRealism:
     force_noise_std: float = 0.04  # N, white noise per wrench force axis
     torque_noise_std: float = 0.0015  # N*m
     taxel_noise_std: float = 0.01  # N per taxel axis
-    force_drift_std: float = 0.03  # N / sqrt(s), slow random-walk offset (pulled back over drift_time_constant)
+    force_drift_std: float = (
+        0.03  # N / sqrt(s), slow random-walk offset (pulled back over drift_time_constant)
+    )
     torque_drift_std: float = 0.001  # N*m / sqrt(s)
     drift_time_constant: float = 60.0  # s
     force_resolution: float = 0.01  # N, quantisation step
@@ -48,13 +50,17 @@ class PadSensors:
                 for col in range(TAXEL_COLS):
                     sensor = model.sensor(f"{pad}_pad_tx_{row}_{col}")
                     if sensor.dim[0] != 6:
-                        raise ValueError(f"sensor {sensor.name} must report force+pos (6 values), has {sensor.dim[0]}")
+                        raise ValueError(
+                            f"sensor {sensor.name} must report force+pos (6 values), has {sensor.dim[0]}"
+                        )
                     adr.append(sensor.adr[0])
         self._adr = np.array(adr)[:, None] + np.arange(6)[None, :]
         self.site_ids = np.array([model.site(f"{pad}_pad_ft").id for pad in PADS])
         self.taxel_geom_ids = np.array(
-            [[model.geom(f"{pad}_pad_tx_{r}_{c}").id for r in range(TAXEL_ROWS) for c in range(TAXEL_COLS)]
-             for pad in PADS]
+            [
+                [model.geom(f"{pad}_pad_tx_{r}_{c}").id for r in range(TAXEL_ROWS) for c in range(TAXEL_COLS)]
+                for pad in PADS
+            ]
         )
 
     def read(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +74,9 @@ class PadSensors:
         # Moment of each taxel force about the pad origin (lever x force), summed per pad.
         lx, ly, lz = lever[..., 0], lever[..., 1], lever[..., 2]
         fx, fy, fz = force[..., 0], force[..., 1], force[..., 2]
-        torque_world = np.stack([(ly * fz - lz * fy).sum(1), (lz * fx - lx * fz).sum(1), (lx * fy - ly * fx).sum(1)], 1)
+        torque_world = np.stack(
+            [(ly * fz - lz * fy).sum(1), (lz * fx - lx * fz).sum(1), (lx * fy - ly * fx).sum(1)], 1
+        )
         wrench = np.concatenate([taxels.sum(axis=1), np.einsum("pi,pij->pj", torque_world, rot)], axis=1)
         return taxels.reshape(2, TAXEL_ROWS, TAXEL_COLS, 3), wrench.reshape(12)  # [left fx..tz, right fx..tz]
 
@@ -94,8 +102,8 @@ def contact_wrench_reference(model: mujoco.MjModel, data: mujoco.MjData, sensors
             force_world = sign * (frame.T @ f6[:3])
             rot = data.site_xmat[site].reshape(3, 3)
             lever = contact.pos - data.site_xpos[site]
-            wrench[6 * k: 6 * k + 3] += force_world @ rot
-            wrench[6 * k + 3: 6 * k + 6] += np.cross(lever, force_world) @ rot
+            wrench[6 * k : 6 * k + 3] += force_world @ rot
+            wrench[6 * k + 3 : 6 * k + 6] += np.cross(lever, force_world) @ rot
     return wrench
 
 
@@ -141,8 +149,12 @@ class SensorStream:
         rng = self._rng
         drift_std, noise_std, resolution = self._drift_std, self._noise_std, self._resolution
         if dt > 0:
-            self._drift += -self._drift * dt / cfg.drift_time_constant + drift_std * np.sqrt(dt) * rng.standard_normal(12)
+            self._drift += -self._drift * dt / cfg.drift_time_constant + drift_std * np.sqrt(
+                dt
+            ) * rng.standard_normal(12)
         noisy_wrench = wrench + self._drift + noise_std * rng.standard_normal(12)
         noisy_taxels = taxels + cfg.taxel_noise_std * rng.standard_normal(taxels.shape)
-        return (np.round(noisy_taxels / cfg.force_resolution) * cfg.force_resolution,
-                np.round(noisy_wrench / resolution) * resolution)
+        return (
+            np.round(noisy_taxels / cfg.force_resolution) * cfg.force_resolution,
+            np.round(noisy_wrench / resolution) * resolution,
+        )

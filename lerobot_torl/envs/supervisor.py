@@ -39,7 +39,10 @@ class SupervisorConfig:
     max_action_jump: float = 0.6  # rad between the state and a commanded joint target
     reaction_delay: tuple[int, int] = (2, 6)  # control steps between noticing and taking over
     miss_probability: float = 0.05  # chance an alarm goes unnoticed (re-checked every step)
-    calm_steps_to_hand_back: tuple[int, int] = (5, 15)  # clear steps after the subtask is done before handing back
+    calm_steps_to_hand_back: tuple[int, int] = (
+        5,
+        15,
+    )  # clear steps after the subtask is done before handing back
     max_intervention_steps: int = 300
     # Latch precursors. Its failures (missed_latch, slip_during_flip, missed_locking_edge) are declared the step
     # the gripper shuts beside the bar or lets go of it, faster than any reaction delay; an operator reacts
@@ -47,14 +50,21 @@ class SupervisorConfig:
     bar_grasp_tolerance: float = 0.008  # m of tool offset across the bar beyond which closing misses it
     closing_opening: float = 0.018  # m; a commanded opening below this near the bar is a grasp under way
     off_bar_contact_steps: int = 3  # steps of pad contact with the tool off the bar (a fingertip on it)
-    flip_patience_steps: int = 30  # steps holding the bar (1.5 s) without turning it flip_progress toward shut
+    flip_patience_steps: int = (
+        30  # steps holding the bar (1.5 s) without turning it flip_progress toward shut
+    )
     flip_progress: float = 0.1  # rad
     imperfection: Imperfection = field(default_factory=Imperfection)
 
 
 class ScriptedSupervisor:
-    def __init__(self, task: str, config: SupervisorConfig = SupervisorConfig(), seed: int | None = None,
-                 layout: SceneLayout = SceneLayout()) -> None:
+    def __init__(
+        self,
+        task: str,
+        config: SupervisorConfig = SupervisorConfig(),
+        seed: int | None = None,
+        layout: SceneLayout = SceneLayout(),
+    ) -> None:
         self.task = task
         self.config = config
         self.layout = layout
@@ -102,8 +112,11 @@ class ScriptedSupervisor:
             seat = env[[IDX["cup_holder.x"], IDX["cup_holder.y"], IDX["cup_holder.z"]]]
             bottom = cup[2] - self.layout.cup_half_height
             lowering_in = bottom < seat[2] + self.layout.cup_holder_depth + 0.01
-            if lowering_in and np.linalg.norm(cup[:2] - seat[:2]) < 0.05 and \
-                    np.linalg.norm(cup[:2] - seat[:2]) > cfg.misalignment_tolerance:
+            if (
+                lowering_in
+                and np.linalg.norm(cup[:2] - seat[:2]) < 0.05
+                and np.linalg.norm(cup[:2] - seat[:2]) > cfg.misalignment_tolerance
+            ):
                 return "misalignment"
         if subtask == "egg" and normal > 0.5:
             egg = env[[IDX["egg.x"], IDX["egg.y"], IDX["egg.z"]]]
@@ -121,7 +134,9 @@ class ScriptedSupervisor:
                 return "stall"
         return None
 
-    def _latch_alarm(self, obs: dict, env: np.ndarray, tcp: np.ndarray, policy_action: np.ndarray) -> str | None:
+    def _latch_alarm(
+        self, obs: dict, env: np.ndarray, tcp: np.ndarray, policy_action: np.ndarray
+    ) -> str | None:
         """What an operator watching the gripper and the bar sees going wrong before the latch fails."""
         cfg, layout = self.config, self.layout
         angle = float(env[IDX["latch.angle"]])
@@ -131,8 +146,10 @@ class ScriptedSupervisor:
         offset = tcp - bar
         # The bar runs along x (the hinge axis): along it any point between its ends is a grasp; across it
         # (y-z) the pads must straddle it.
-        on_bar = (np.hypot(offset[1], offset[2]) < cfg.bar_grasp_tolerance
-                  and abs(offset[0]) < layout.latch_bar_half_length)
+        on_bar = (
+            np.hypot(offset[1], offset[2]) < cfg.bar_grasp_tolerance
+            and abs(offset[0]) < layout.latch_bar_half_length
+        )
         near = float(np.linalg.norm(offset)) < 0.05
         pads = np.asarray(obs["wrench"], float)[[2, 8]]
         gripping = bool(pads.min() > 1.0)
@@ -195,8 +212,11 @@ class ScriptedSupervisor:
         self._delay_left = None
         self._calm = 0
         self._intervention_steps = 0
-        self._calm_needed = int(self.rng.integers(self.config.calm_steps_to_hand_back[0],
-                                                  self.config.calm_steps_to_hand_back[1] + 1))
+        self._calm_needed = int(
+            self.rng.integers(
+                self.config.calm_steps_to_hand_back[0], self.config.calm_steps_to_hand_back[1] + 1
+            )
+        )
         self.expert.replan()
 
     def _hand_back(self) -> None:

@@ -13,7 +13,14 @@ import numpy as np
 
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
 from lerobot_torl.envs.model import GripperParams
-from lerobot_torl.envs.physics import CAT, GRIPPER_CATEGORIES, STATIC_CATEGORIES, LatchBoxPhysics, LatchDetent, PhysicsParams
+from lerobot_torl.envs.physics import (
+    CAT,
+    GRIPPER_CATEGORIES,
+    STATIC_CATEGORIES,
+    LatchBoxPhysics,
+    LatchDetent,
+    PhysicsParams,
+)
 
 STAGE = {name: i for i, name in enumerate(DEFAULT_STAGE_LABELS)}
 SETTLE_STEPS = 10  # control steps (0.5 s) an outcome must hold after release to count
@@ -22,8 +29,14 @@ UNSAFE_CONTACT_FORCE = 25.0  # N between the gripper and the fixed scene
 
 # Every failure name a subtask can report (full_task prefixes them with the subtask: "latch/rebound").
 CUP_FAILURES = ("holder_miss", "rim_hangup", "partial_insertion", "large_tilt", "drop", "unsafe_contact")
-LATCH_FAILURES = ("missed_latch", "slip_during_flip", "missed_locking_edge", "incomplete_lock", "rebound",
-                  "unsafe_force")
+LATCH_FAILURES = (
+    "missed_latch",
+    "slip_during_flip",
+    "missed_locking_edge",
+    "incomplete_lock",
+    "rebound",
+    "unsafe_force",
+)
 EGG_FAILURES = ("slip", "drop", "holder_collision", "rolled_out", "excessive_grasp_force", "damaged")
 UNDONE_FAILURES = ("dislodged", "rebound", "rolled_out")  # full_task: an earlier subtask's result undone
 
@@ -46,7 +59,10 @@ class Randomization:
     cup_holder_clearance: tuple[float, float] = (0.002, 0.004)
     detent_stiffness_scale: tuple[float, float] = (0.8, 1.25)
     egg_break_force: tuple[float, float] = (10.0, 14.0)
-    jaw_stiffness_scale: tuple[float, float] = (1.0, 7.0)  # x GripperParams.kp: squeeze per mm of over-closing
+    jaw_stiffness_scale: tuple[float, float] = (
+        1.0,
+        7.0,
+    )  # x GripperParams.kp: squeeze per mm of over-closing
     jaw_zero_offset: tuple[float, float] = (-0.0015, 0.0015)  # m, opening reading minus true pad gap
 
 
@@ -77,8 +93,11 @@ def sample_physics(rng: np.random.Generator, rand: Randomization) -> PhysicsPara
 def sample_jaw(rng: np.random.Generator, rand: Randomization, params: PhysicsParams) -> PhysicsParams:
     """``params`` with the hidden jaw parameters drawn (after the placements: a seed's scene looks as before)."""
     scale = float(rng.uniform(*rand.jaw_stiffness_scale)) if rand.enabled else 1.0
-    return replace(params, jaw_stiffness=GripperParams().kp * scale,
-                   jaw_zero_offset=_uniform(rng, rand.jaw_zero_offset, rand.enabled))
+    return replace(
+        params,
+        jaw_stiffness=GripperParams().kp * scale,
+        jaw_zero_offset=_uniform(rng, rand.jaw_zero_offset, rand.enabled),
+    )
 
 
 class Subtask:
@@ -121,12 +140,14 @@ class CoffeeCup(Subtask):
         bottom = physics.site_pos("cup_bottom")
         seat = physics.site_pos("cup_holder_seat")
         inner = layout.cup_radius + physics.params.cup_holder_clearance
-        return dict(
-            depth=bottom[2] - seat[2], offset=float(np.linalg.norm(bottom[:2] - seat[:2])),
-            inside_radius=inner - layout.cup_radius + 0.001, tilt=physics.body_tilt("cup"),
-            rim_top=seat[2] + layout.cup_holder_depth,
-            bottom_z=bottom[2],
-        )
+        return {
+            "depth": bottom[2] - seat[2],
+            "offset": float(np.linalg.norm(bottom[:2] - seat[:2])),
+            "inside_radius": inner - layout.cup_radius + 0.001,
+            "tilt": physics.body_tilt("cup"),
+            "rim_top": seat[2] + layout.cup_holder_depth,
+            "bottom_z": bottom[2],
+        }
 
     def evaluate(self, physics, action):
         s = self._measure(physics)
@@ -134,10 +155,14 @@ class CoffeeCup(Subtask):
         touched = physics.gripper_touching("cup")
         self.was_grasped |= grasped
         near_holder = s["offset"] < 0.06
-        status = TaskStatus(stage=STAGE["cup_insert"] if (grasped or (touched and near_holder)) else STAGE["base"],
-                            contact_window=touched or physics.force_between(GRIPPER_CATEGORIES, STATIC_CATEGORIES) > 0.05)
-        if (physics.max_pad_normal_step > UNSAFE_PAD_FORCE
-                or physics.force_between(GRIPPER_CATEGORIES, STATIC_CATEGORIES, peak=True) > UNSAFE_CONTACT_FORCE):
+        status = TaskStatus(
+            stage=STAGE["cup_insert"] if (grasped or (touched and near_holder)) else STAGE["base"],
+            contact_window=touched or physics.force_between(GRIPPER_CATEGORIES, STATIC_CATEGORIES) > 0.05,
+        )
+        if (
+            physics.max_pad_normal_step > UNSAFE_PAD_FORCE
+            or physics.force_between(GRIPPER_CATEGORIES, STATIC_CATEGORIES, peak=True) > UNSAFE_CONTACT_FORCE
+        ):
             status.failure = "unsafe_contact"
             return status
         if s["tilt"] > np.deg2rad(35):
@@ -180,7 +205,9 @@ class CoffeeCup(Subtask):
 
 class Latch(Subtask):
     name = "latch"
-    description = "Grip the latch, flip it toward the locking side and press it past the detent until it locks."
+    description = (
+        "Grip the latch, flip it toward the locking side and press it past the detent until it locks."
+    )
     stage_radius = 0.07  # m of tool-to-bar distance where the latch_lock stage begins
 
     def place(self, physics, rng, rand):
@@ -205,16 +232,26 @@ class Latch(Subtask):
         # short of the bar), so the latch refiner has to be in control before the fingers reach it.
         in_stage = touched or (distance < self.stage_radius and not detent.is_locked(angle))
         status = TaskStatus(stage=STAGE["latch_lock"] if in_stage else STAGE["base"], contact_window=touched)
-        if (physics.max_pad_normal_step > UNSAFE_PAD_FORCE
-                or physics.force_between(GRIPPER_CATEGORIES, STATIC_CATEGORIES, peak=True) > UNSAFE_CONTACT_FORCE):
+        if (
+            physics.max_pad_normal_step > UNSAFE_PAD_FORCE
+            or physics.force_between(GRIPPER_CATEGORIES, STATIC_CATEGORIES, peak=True) > UNSAFE_CONTACT_FORCE
+        ):
             status.failure = "unsafe_force"
             return status
         closed_command = action[6] < 2 * physics.layout.latch_bar_radius
         if self.was_grasped and grasped and angle < detent.detent_angle + detent.detent_width:
             self.pressed_in = True
-        if near and not touched and closed_command and physics.gripper_opening < physics.layout.latch_closed_past_bar:
-            status.failure = "slip_during_flip" if self.was_grasped and angle > detent.visually_closed_angle else (
-                None if self.was_grasped else "missed_latch")
+        if (
+            near
+            and not touched
+            and closed_command
+            and physics.gripper_opening < physics.layout.latch_closed_past_bar
+        ):
+            status.failure = (
+                "slip_during_flip"
+                if self.was_grasped and angle > detent.visually_closed_angle
+                else (None if self.was_grasped else "missed_latch")
+            )
             if status.failure:
                 return status
         if touched:
@@ -228,8 +265,11 @@ class Latch(Subtask):
                 status.is_success = True
             return status
         if angle > detent.visually_closed_angle:
-            status.failure = "rebound" if self.pressed_in else (
-                "missed_locking_edge" if self.free_steps >= SETTLE_STEPS else None)
+            status.failure = (
+                "rebound"
+                if self.pressed_in
+                else ("missed_locking_edge" if self.free_steps >= SETTLE_STEPS else None)
+            )
             return status
         if self.free_steps >= SETTLE_STEPS:
             status.failure = "incomplete_lock"
@@ -278,7 +318,11 @@ class Egg(Subtask):
         if touched and physics.max_pad_normal_step > physics.params.egg_break_force:
             status.failure = "excessive_grasp_force"
             return status
-        others = [c for c in range(len(CAT)) if c not in (CAT["left_pad"], CAT["right_pad"], CAT["egg"], CAT["none"])]
+        others = [
+            c
+            for c in range(len(CAT))
+            if c not in (CAT["left_pad"], CAT["right_pad"], CAT["egg"], CAT["none"])
+        ]
         if physics.force_between([CAT["egg"]], others, peak=True) > self.impact_limit:
             status.failure = "damaged"
             return status

@@ -29,9 +29,10 @@ class LeRobotPolicyActor:
     def __init__(self, path: str | Path, task_description: str, device: str = "cpu", name: str | None = None):
         """``task_description`` is the prompt, exactly as lerobot-eval takes it from the env
         (``env.task_description``, the dataset's task string), not the env's task id."""
-        import lerobot_policy_torl  # noqa: F401 - registers our policy types and processor steps
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+        import lerobot_policy_torl  # noqa: F401 - registers our policy types and processor steps
 
         self.path = str(path)
         self.task_description = task_description

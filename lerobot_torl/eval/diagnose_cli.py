@@ -63,33 +63,60 @@ def run(args: TorlDiagnoseConfig) -> dict:
     replay = ChunkReplay.load(args.replay_path)
     learner = Learner.from_checkpoint(args.checkpoint_path)
     if learner.refiner_cfg.dims != replay.dims:
-        raise ValueError(f"--checkpoint_path dims {learner.refiner_cfg.dims} do not match --replay_path dims {replay.dims}")
-    report: dict = {"replay": str(args.replay_path), "checkpoint": str(args.checkpoint_path), "num_chunks": len(replay)}
+        raise ValueError(
+            f"--checkpoint_path dims {learner.refiner_cfg.dims} do not match --replay_path dims {replay.dims}"
+        )
+    report: dict = {
+        "replay": str(args.replay_path),
+        "checkpoint": str(args.checkpoint_path),
+        "num_chunks": len(replay),
+    }
     report["table6"] = {"distribution": diagnostics.boundary_distribution(replay)}
-    _print_table("Table 6 (left): boundary-context distribution", list(report["table6"]["distribution"].items()))
+    _print_table(
+        "Table 6 (left): boundary-context distribution", list(report["table6"]["distribution"].items())
+    )
     if learner.refiner_cfg.use_ic_critic:
         report["table6"]["actor"] = diagnostics.actor_on_boundaries(learner, replay)
-        _print_table("Table 6 (right): actions on boundary contexts (final Q_ic)", list(report["table6"]["actor"].items()))
+        _print_table(
+            "Table 6 (right): actions on boundary contexts (final Q_ic)",
+            list(report["table6"]["actor"].items()),
+        )
     report["table7"] = diagnostics.boundary_risk_table(learner, replay)
-    print("\n### Table 7: boundary-risk separation (AUC with -Q)\n\n| critic / action | clean mean | boundary mean | clean-boundary | AUC |\n|---|---|---|---|---|")
+    print(
+        "\n### Table 7: boundary-risk separation (AUC with -Q)\n\n| critic / action | clean mean | boundary mean | clean-boundary | AUC |\n|---|---|---|---|---|"
+    )
     for row in report["table7"]:
-        print(f"| {row['critic_action']} | {_fmt(row['clean_mean'])} | {_fmt(row['boundary_mean'])} | {_fmt(row['clean_minus_boundary'])} | {_fmt(row['auc'])} |")
+        print(
+            f"| {row['critic_action']} | {_fmt(row['clean_mean'])} | {_fmt(row['boundary_mean'])} | {_fmt(row['clean_minus_boundary'])} | {_fmt(row['auc'])} |"
+        )
     if args.actor_checkpoints and learner.refiner_cfg.use_ic_critic:
         actors = [(str(path), load_actor(path)[0]) for path in args.actor_checkpoints]
         report["table8"] = diagnostics.actor_checkpoint_table(learner, replay, actors)
-        rows = [(f"hinge-active at {r['checkpoint']}", r["hinge_active"]) for r in report["table8"]["checkpoints"]]
+        rows = [
+            (f"hinge-active at {r['checkpoint']}", r["hinge_active"]) for r in report["table8"]["checkpoints"]
+        ]
         rows += [(k, v) for k, v in report["table8"].items() if k != "checkpoints"]
         _print_table("Table 8: actor checkpoints on boundary contexts (final Q_ic)", rows)
-    report["table9"] = {f"last_{n}": diagnostics.intervention_statistics(replay, n) for n in args.last_episodes}
+    report["table9"] = {
+        f"last_{n}": diagnostics.intervention_statistics(replay, n) for n in args.last_episodes
+    }
     report["table9"]["all"] = diagnostics.intervention_statistics(replay)
-    _print_table("Table 9: intervention statistics (replay episodes, steps inside the stored window)", [(f"{w} {k}", v) for w, d in report["table9"].items() for k, v in d.items()])
+    _print_table(
+        "Table 9: intervention statistics (replay episodes, steps inside the stored window)",
+        [(f"{w} {k}", v) for w, d in report["table9"].items() for k, v in d.items()],
+    )
     if args.episode_log:
         from lerobot_torl.rl.online.episode_log import read_episode_log
 
         log = read_episode_log(args.episode_log)
-        report["table9_episodes"] = {f"last_{n}": diagnostics.episode_log_statistics(log, n) for n in args.last_episodes}
+        report["table9_episodes"] = {
+            f"last_{n}": diagnostics.episode_log_statistics(log, n) for n in args.last_episodes
+        }
         report["table9_episodes"]["all"] = diagnostics.episode_log_statistics(log)
-        _print_table("Table 9: online episodes (episodes.csv, whole episodes)", [(f"{w} {k}", v) for w, d in report["table9_episodes"].items() for k, v in d.items()])
+        _print_table(
+            "Table 9: online episodes (episodes.csv, whole episodes)",
+            [(f"{w} {k}", v) for w, d in report["table9_episodes"].items() for k, v in d.items()],
+        )
     if args.output_path:
         from lerobot_torl.data.io import atomic_write_text
 

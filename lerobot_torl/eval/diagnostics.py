@@ -65,7 +65,9 @@ def boundary_distribution(replay: ChunkReplay) -> dict:
 
 
 @torch.no_grad()
-def critic_values(learner: Learner, replay: ChunkReplay, rows: np.ndarray, actor=None, batch: int = 1024) -> dict[str, np.ndarray]:
+def critic_values(
+    learner: Learner, replay: ChunkReplay, rows: np.ndarray, actor=None, batch: int = 1024
+) -> dict[str, np.ndarray]:
     """min-pair Q_task / Q_ic of A_data, A_ref and A_phi (``actor`` or the learner's) at ``rows``."""
     actor = actor if actor is not None else learner.actor
     actor.eval()
@@ -91,7 +93,9 @@ def boundary_risk_table(learner: Learner, replay: ChunkReplay) -> list[dict]:
                 "critic_action": key,
                 "clean_mean": float(vc[key].mean()),
                 "boundary_mean": float(vb[key].mean()) if len(boundary) else float("nan"),
-                "clean_minus_boundary": float(vc[key].mean() - vb[key].mean()) if len(boundary) else float("nan"),
+                "clean_minus_boundary": float(vc[key].mean() - vb[key].mean())
+                if len(boundary)
+                else float("nan"),
                 "auc": auc(-vb[key], -vc[key]) if len(boundary) else float("nan"),
             }
         )
@@ -117,7 +121,9 @@ def actor_on_boundaries(learner: Learner, replay: ChunkReplay) -> dict:
     }
 
 
-def actor_checkpoint_table(final: Learner, replay: ChunkReplay, actor_checkpoints: list[tuple[str, torch.nn.Module]]) -> dict:
+def actor_checkpoint_table(
+    final: Learner, replay: ChunkReplay, actor_checkpoints: list[tuple[str, torch.nn.Module]]
+) -> dict:
     """Table 8: IC-hinge-active fractions per actor checkpoint, the final Q_ic as the fixed scorer."""
     if not final.refiner_cfg.use_ic_critic:
         raise ValueError("this checkpoint's variant has no IC critic; Table 8 needs one")
@@ -128,7 +134,12 @@ def actor_checkpoint_table(final: Learner, replay: ChunkReplay, actor_checkpoint
         margin = v["q_ic/phi"] - v["q_ic/ref"] if len(boundary) else np.zeros(0)
         margins.append(margin)
         active = margin < 0
-        rows.append({"checkpoint": name, "hinge_active": f"{int(active.sum())} / {len(boundary)} = {100.0 * active.mean() if len(boundary) else 0.0:.2f}%"})
+        rows.append(
+            {
+                "checkpoint": name,
+                "hinge_active": f"{int(active.sum())} / {len(boundary)} = {100.0 * active.mean() if len(boundary) else 0.0:.2f}%",
+            }
+        )
     result = {"checkpoints": rows}
     if len(actor_checkpoints) >= 2 and len(boundary):
         first_active = margins[0] < 0
@@ -137,9 +148,17 @@ def actor_checkpoint_table(final: Learner, replay: ChunkReplay, actor_checkpoint
         result.update(
             {
                 "first_active_resolved_by_final": f"{resolved} / {n} = {100.0 * resolved / max(n, 1):.1f}%",
-                "mean_margin_first_on_first_active": float(margins[0][first_active].mean()) if n else float("nan"),
-                "mean_margin_final_on_first_active": float(margins[-1][first_active].mean()) if n else float("nan"),
-                "mean_margin_improvement": float((margins[-1][first_active] - margins[0][first_active]).mean()) if n else float("nan"),
+                "mean_margin_first_on_first_active": float(margins[0][first_active].mean())
+                if n
+                else float("nan"),
+                "mean_margin_final_on_first_active": float(margins[-1][first_active].mean())
+                if n
+                else float("nan"),
+                "mean_margin_improvement": float(
+                    (margins[-1][first_active] - margins[0][first_active]).mean()
+                )
+                if n
+                else float("nan"),
             }
         )
     return result
@@ -171,7 +190,10 @@ def intervention_statistics(replay: ChunkReplay, last_episodes: int | None = Non
 def reference_vs_actor_chunks(learner: Learner, replay: ChunkReplay, rows: np.ndarray) -> np.ndarray:
     """Absolute actor chunks at ``rows`` (for plots and spot checks)."""
     b = replay.rows(rows)
-    ctx = {k: torch.as_tensor(b[k], dtype=torch.float32) for k in ("z_vla", "proprio", "wrench", "wrench_history", "a_ref", "w_ref")}
+    ctx = {
+        k: torch.as_tensor(b[k], dtype=torch.float32)
+        for k in ("z_vla", "proprio", "wrench", "wrench_history", "a_ref", "w_ref")
+    }
     return policy_chunk(learner.actor, learner.normalizer, ctx).numpy()
 
 

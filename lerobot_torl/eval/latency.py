@@ -45,17 +45,24 @@ def time_calls(fn, device: str, warmup: int = WARMUP_CALLS, calls: int = TIMED_C
     return float(np.mean(times)), float(statistics.median(times))
 
 
-def measure(base_path: str | Path, torl_policy_path: str | Path, stage: str = "latch_lock", task: str = "latch",
-            image_size: tuple[int, int] = (48, 64), device: str = "cpu", warmup: int = WARMUP_CALLS,
-            calls: int = TIMED_CALLS) -> tuple[list[LatencyRow], dict]:
+def measure(
+    base_path: str | Path,
+    torl_policy_path: str | Path,
+    stage: str = "latch_lock",
+    task: str = "latch",
+    image_size: tuple[int, int] = (48, 64),
+    device: str = "cpu",
+    warmup: int = WARMUP_CALLS,
+    calls: int = TIMED_CALLS,
+) -> tuple[list[LatencyRow], dict]:
     import gymnasium as gym
     import torch
     from lerobot.envs.utils import preprocess_observation
 
     from lerobot_torl.envs import gym_id
     from lerobot_torl.eval.actors import LeRobotPolicyActor
-    from lerobot_torl.rl.refiner.context import stack_queries
     from lerobot_torl.policies.torl.modeling_torl import TorlPolicy
+    from lerobot_torl.rl.refiner.context import stack_queries
     from lerobot_torl.rl.refiner.learner import policy_chunk
 
     env = gym.make(gym_id(task), image_size=image_size, disable_env_checker=True).unwrapped
@@ -77,9 +84,13 @@ def measure(base_path: str | Path, torl_policy_path: str | Path, stage: str = "l
     torl_config.device = device
     deployed = TorlPolicy.from_pretrained(str(torl_policy_path), config=torl_config)
     if stage not in deployed.refiners:
-        raise ValueError(f"{torl_policy_path} has no refiner for {stage!r} (refiners: {sorted(deployed.refiners)})")
+        raise ValueError(
+            f"{torl_policy_path} has no refiner for {stage!r} (refiners: {sorted(deployed.refiners)})"
+        )
     if deployed.estimator is None:
-        raise ValueError(f"{torl_policy_path} has no stage estimator; assemble it with torl-deploy --estimator_path")
+        raise ValueError(
+            f"{torl_policy_path} has no stage estimator; assemble it with torl-deploy --estimator_path"
+        )
     reference = deployed.reference
     history = np.repeat(raw["observation.wrench"].numpy().reshape(1, -1), deployed.dims.history, axis=0)
     router = deployed._router()
@@ -105,13 +116,16 @@ def measure(base_path: str | Path, torl_policy_path: str | Path, stage: str = "l
             router.route(q.proprio, q.wrench, q.wrench_history, z)
             policy_chunk(actor, normalizer, stack_queries([q]))
 
-    rows = [LatencyRow(name, *time_calls(fn, device, warmup, calls)) for name, fn in (
-        ("base pi0.5-style query (fusion=none)", base_query),
-        ("reference query (fusion=torl + z_vla)", reference_query),
-        ("stage-estimator routing", route),
-        ("actor", refine),
-        ("end-to-end query with actor refinement", end_to_end),
-    )]
+    rows = [
+        LatencyRow(name, *time_calls(fn, device, warmup, calls))
+        for name, fn in (
+            ("base pi0.5-style query (fusion=none)", base_query),
+            ("reference query (fusion=torl + z_vla)", reference_query),
+            ("stage-estimator routing", route),
+            ("actor", refine),
+            ("end-to-end query with actor refinement", end_to_end),
+        )
+    ]
     sizes = {
         "base parameters": sum(p.numel() for p in base.policy.parameters()),
         "reference parameters": sum(p.numel() for p in reference.policy.parameters()),
@@ -140,12 +154,22 @@ def device_name(device: str) -> str:
     return f"CPU: {model}, {torch.get_num_threads()} torch thread(s)"
 
 
-def latency_table(rows: list[LatencyRow], sizes: dict, device: str, warmup: int = WARMUP_CALLS, calls: int = TIMED_CALLS) -> str:
+def latency_table(
+    rows: list[LatencyRow], sizes: dict, device: str, warmup: int = WARMUP_CALLS, calls: int = TIMED_CALLS
+) -> str:
     base, e2e = rows[0].mean_ms, rows[-1].mean_ms
-    lines = [f"Device: {device_name(device)}; batch 1; mean of {calls} warm calls after {warmup} warm-ups.",
-             "", "| component | mean (ms) | median (ms) |", "|---|---|---|"]
+    lines = [
+        f"Device: {device_name(device)}; batch 1; mean of {calls} warm calls after {warmup} warm-ups.",
+        "",
+        "| component | mean (ms) | median (ms) |",
+        "|---|---|---|",
+    ]
     lines += [f"| {r.name} | {r.mean_ms:.2f} | {r.median_ms:.2f} |" for r in rows]
-    lines += ["", f"End-to-end overhead over the base query: {100 * (e2e / base - 1):+.1f}% "
-                  "(paper, RTX 4090, pi0.5 size: 94.7 ms -> 103.0 ms, +8.8%).",
-              "", "Sizes: " + ", ".join(f"{k} {v:,}" if isinstance(v, int) else f"{k} {v}" for k, v in sizes.items())]
+    lines += [
+        "",
+        f"End-to-end overhead over the base query: {100 * (e2e / base - 1):+.1f}% "
+        "(paper, RTX 4090, pi0.5 size: 94.7 ms -> 103.0 ms, +8.8%).",
+        "",
+        "Sizes: " + ", ".join(f"{k} {v:,}" if isinstance(v, int) else f"{k} {v}" for k, v in sizes.items()),
+    ]
     return "\n".join(lines)

@@ -27,17 +27,31 @@ class OpenLoopReport:
     expert_gap: np.ndarray  # (7,) median over frames of |demo a_0 - state|
 
     def table(self) -> str:
-        lines = [f"open-loop error on {self.frames} training frames, {self.draws} noise draws each "
-                 "(medians over frames; joints in rad, gripper in m)", "",
-                 "| | " + " | ".join(JOINTS) + " |", "|---" * (len(JOINTS) + 1) + "|"]
-        for name, row in (("first action error", self.first_error), ("executed-chunk error", self.chunk_error),
-                          ("spread across draws", self.spread), ("expert command - state", self.expert_gap)):
+        lines = [
+            f"open-loop error on {self.frames} training frames, {self.draws} noise draws each "
+            "(medians over frames; joints in rad, gripper in m)",
+            "",
+            "| | " + " | ".join(JOINTS) + " |",
+            "|---" * (len(JOINTS) + 1) + "|",
+        ]
+        for name, row in (
+            ("first action error", self.first_error),
+            ("executed-chunk error", self.chunk_error),
+            ("spread across draws", self.spread),
+            ("expert command - state", self.expert_gap),
+        ):
             lines.append(f"| {name} | " + " | ".join(f"{v:.4f}" for v in row) + " |")
         return "\n".join(lines)
 
 
-def open_loop_report(policy_path: str | Path, dataset_root: str | Path, frames: int = 64, draws: int = 4,
-                     seed: int = 0, device: str = "cpu") -> OpenLoopReport:
+def open_loop_report(
+    policy_path: str | Path,
+    dataset_root: str | Path,
+    frames: int = 64,
+    draws: int = 4,
+    seed: int = 0,
+    device: str = "cpu",
+) -> OpenLoopReport:
     import torch
     from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
@@ -51,7 +65,9 @@ def open_loop_report(policy_path: str | Path, dataset_root: str | Path, frames: 
     root = Path(dataset_root)
     meta = LeRobotDatasetMetadata("local/open_loop", root=root)
     register_training_dataset(root, meta.fps)  # the wrench windows of these frames come from this dataset
-    dataset = LeRobotDataset("local/open_loop", root=root, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+    dataset = LeRobotDataset(
+        "local/open_loop", root=root, delta_timestamps=resolve_delta_timestamps(policy.config, meta)
+    )
     rng = np.random.default_rng(seed)
     picks = rng.choice(len(dataset), size=min(frames, len(dataset)), replace=False)
     steps = policy.config.n_action_steps
@@ -65,9 +81,15 @@ def open_loop_report(policy_path: str | Path, dataset_root: str | Path, frames: 
         valid = ~item["action_is_pad"].numpy()
         state = item[schema.STATE].numpy().reshape(-1)
         # All draws in one query: the frame repeated along the batch, one noise per row (one prefix pass).
-        repeated = {k: (v.repeat_interleave(draws, 0) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-        noise = torch.randn((draws, policy.config.chunk_size, policy.config.max_action_dim), generator=generator)
-        samples = policy.reference_query(repeated, noise=noise.to(device)).actions_absolute.cpu().numpy()  # (draws, H, 7)
+        repeated = {
+            k: (v.repeat_interleave(draws, 0) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()
+        }
+        noise = torch.randn(
+            (draws, policy.config.chunk_size, policy.config.max_action_dim), generator=generator
+        )
+        samples = (
+            policy.reference_query(repeated, noise=noise.to(device)).actions_absolute.cpu().numpy()
+        )  # (draws, H, 7)
         executed = valid[:steps]
         first.append(np.abs(samples[:, 0] - demo[0]).mean(0))
         chunk.append(np.abs(samples[:, :steps][:, executed] - demo[:steps][executed]).mean((0, 1)))

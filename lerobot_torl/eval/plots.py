@@ -25,7 +25,9 @@ def contact_queries(root: Path, count: int, horizon: int) -> list[int]:
     force = np.linalg.norm(cols[schema.WRENCH].reshape(-1, 2, 6)[:, :, :3], axis=2).max(axis=1)
     episode = cols["episode_index"]
     last = {int(e): int(cols["frame_index"][episode == e].max()) for e in np.unique(episode)}
-    ok = (force > 1.0) & np.array([cols["frame_index"][i] + horizon <= last[int(e)] for i, e in enumerate(episode)])
+    ok = (force > 1.0) & np.array(
+        [cols["frame_index"][i] + horizon <= last[int(e)] for i, e in enumerate(episode)]
+    )
     candidates = cols["index"][ok]
     if len(candidates) == 0:
         raise ValueError(f"{root}: no frame with fingertip contact (> 1 N) and a full horizon left")
@@ -33,15 +35,20 @@ def contact_queries(root: Path, count: int, horizon: int) -> list[int]:
     return [int(candidates[i]) for i in picks]
 
 
-def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out_dir: str | Path,
-                          queries: int = 4, device: str = "cpu") -> list[Path]:
+def future_wrench_figures(
+    policy_path: str | Path,
+    dataset_root: str | Path,
+    out_dir: str | Path,
+    queries: int = 4,
+    device: str = "cpu",
+) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import torch
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_torl.data.processor_steps import WRENCH_FUTURE_RESIDUAL, register_training_dataset
     from lerobot_torl.eval.actors import LeRobotPolicyActor
@@ -51,10 +58,16 @@ def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out
     root = Path(dataset_root)
     meta_ds = LeRobotDataset("local/plots", root=root)
     register_training_dataset(root, meta_ds.meta.fps)  # the measured future wrench comes from this dataset
-    dataset = LeRobotDataset("local/plots", root=root, delta_timestamps=resolve_delta_timestamps(policy.config, meta_ds.meta))
+    dataset = LeRobotDataset(
+        "local/plots", root=root, delta_timestamps=resolve_delta_timestamps(policy.config, meta_ds.meta)
+    )
     indices = contact_queries(root, queries, horizon)
-    std = np.asarray(actor.preprocessor.steps[[type(s).__name__ for s in actor.preprocessor.steps].index(
-        "WrenchWindowsProcessorStep")].wrench_std, np.float32)
+    std = np.asarray(
+        actor.preprocessor.steps[
+            [type(s).__name__ for s in actor.preprocessor.steps].index("WrenchWindowsProcessorStep")
+        ].wrench_std,
+        np.float32,
+    )
     measured, predicted = [], []
     for index in indices:
         item = dataset[index]
@@ -72,8 +85,16 @@ def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out
     fig, axes = plt.subplots(1, len(indices), figsize=(4.2 * len(indices), 3.4), squeeze=False)
     for ax, index, m, p in zip(axes[0], indices, measured, predicted, strict=True):
         for pad, (colour, offset) in zip(schema.PADS, (("tab:blue", 0), ("tab:red", 6)), strict=True):
-            ax.plot(t, np.linalg.norm(m[:, offset:offset + 3], axis=1), color=colour, label=f"{pad} measured")
-            ax.plot(t, np.linalg.norm(p[:, offset:offset + 3], axis=1), color=colour, linestyle="--", label=f"{pad} predicted")
+            ax.plot(
+                t, np.linalg.norm(m[:, offset : offset + 3], axis=1), color=colour, label=f"{pad} measured"
+            )
+            ax.plot(
+                t,
+                np.linalg.norm(p[:, offset : offset + 3], axis=1),
+                color=colour,
+                linestyle="--",
+                label=f"{pad} predicted",
+            )
         ax.set_title(f"query at frame index {index}")
         ax.set_xlabel("horizon [s]")
         ax.set_ylabel("|force| [N]")
@@ -98,8 +119,14 @@ def future_wrench_figures(policy_path: str | Path, dataset_root: str | Path, out
     return paths
 
 
-def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, episode: int, out_dir: str | Path,
-                       reference_path: str | Path | None = None, token_encoder_path: str | Path | None = None) -> Path:
+def stage_trace_figure(
+    estimator_path: str | Path,
+    dataset_root: str | Path,
+    episode: int,
+    out_dir: str | Path,
+    reference_path: str | Path | None = None,
+    token_encoder_path: str | Path | None = None,
+) -> Path:
     """Fig. 9. An estimator with the z_vla stream needs the reference and its token encoder (z_vla per chunk)."""
     import matplotlib
 
@@ -112,8 +139,12 @@ def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, epi
     estimator = load_estimator(estimator_path)
     if estimator.cfg.use_vla_token:
         if reference_path is None or token_encoder_path is None:
-            raise ValueError(f"the estimator at {estimator_path} reads z_vla: give the reference and its token encoder (--token-encoder)")
-        samples, labels = samples_with_reference_tokens(dataset_root, str(reference_path), str(token_encoder_path), episodes=[episode])
+            raise ValueError(
+                f"the estimator at {estimator_path} reads z_vla: give the reference and its token encoder (--token-encoder)"
+            )
+        samples, labels = samples_with_reference_tokens(
+            dataset_root, str(reference_path), str(token_encoder_path), episodes=[episode]
+        )
     else:
         samples, labels = samples_from_dataset(dataset_root, estimator.cfg.dims)
     samples = samples.select(samples.episode == episode)
@@ -123,7 +154,9 @@ def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, epi
     predicted, confidence = estimator.predict(*_tensors(windows, np.arange(len(samples.stage))))
     truth = samples.stage
     chunks = np.arange(len(truth))
-    fig, (ax, ax_conf) = plt.subplots(2, 1, figsize=(11, 4.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    fig, (ax, ax_conf) = plt.subplots(
+        2, 1, figsize=(11, 4.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
     ax.step(chunks, truth, where="post", label="ground truth", linewidth=2)
     ax.step(chunks, predicted, where="post", label="estimate", linestyle="--")
     ax.set_yticks(range(len(labels)), labels)
@@ -135,6 +168,8 @@ def stage_trace_figure(estimator_path: str | Path, dataset_root: str | Path, epi
     ax_conf.set_xlabel("chunk (K = 10 steps)")
     ax_conf.legend(loc="lower right", fontsize=8)
     accuracy = float(np.mean(np.asarray(truth) == np.asarray(predicted)))
-    fig.suptitle(f"Stage estimate vs ground truth, episode {episode}: chunk accuracy {100 * accuracy:.1f}% (paper Fig. 9)")
+    fig.suptitle(
+        f"Stage estimate vs ground truth, episode {episode}: chunk accuracy {100 * accuracy:.1f}% (paper Fig. 9)"
+    )
     fig.tight_layout()
     return save_figure(fig, Path(out_dir) / "stage_trace.png")

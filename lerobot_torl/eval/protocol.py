@@ -33,10 +33,17 @@ PAPER_MAIN_TABLE = {
     "TORL-VLA": (30, 29, 30, 28, 165.45, 21),
 }
 PAPER_REFERENCE_ABLATIONS = {
-    "w/o history token": (24, 22, 22), "w/o future wrench": (25, 21, 24), "w/o MoE": (18, 17, 19),
-    "w/o bypass": (23, 20, 21), "full reference": (25, 23, 25),
+    "w/o history token": (24, 22, 22),
+    "w/o future wrench": (25, 21, 24),
+    "w/o MoE": (18, 17, 19),
+    "w/o bypass": (23, 20, 21),
+    "full reference": (25, 23, 25),
 }
-PAPER_ONLINE_ABLATIONS = {"w/o wrench context": (27, 27, 26), "w/o IC critic": (27, 26, 28), "full TORL-VLA": (30, 29, 30)}
+PAPER_ONLINE_ABLATIONS = {
+    "w/o wrench context": (27, 27, 26),
+    "w/o IC critic": (27, 26, 28),
+    "full TORL-VLA": (30, 29, 30),
+}
 
 
 @dataclass(frozen=True)
@@ -124,8 +131,16 @@ def run_trial(env, actor, task: str, seed: int, max_steps: int) -> TrialResult:
         max_force = max(max_force, float(info.get("max_fingertip_force", 0.0)))  # the twin's info key (N)
         if terminated or truncated:
             break
-    return TrialResult(task, seed, success and failure is None, failure, steps, steps / schema.FPS, max_force,
-                       time.perf_counter() - start)
+    return TrialResult(
+        task,
+        seed,
+        success and failure is None,
+        failure,
+        steps,
+        steps / schema.FPS,
+        max_force,
+        time.perf_counter() - start,
+    )
 
 
 def run_protocol(
@@ -146,8 +161,12 @@ def run_protocol(
         env = gym.make(gym_id(task), disable_env_checker=True, **(env_kwargs or {})).unwrapped
         actor = make_actor(task)
         result = TaskResult(task)
-        for seed in tqdm(split.seeds(task), desc=f"protocol {getattr(actor, 'name', 'policy')} / {task}",
-                         disable=not progress, unit="trial"):
+        for seed in tqdm(
+            split.seeds(task),
+            desc=f"protocol {getattr(actor, 'name', 'policy')} / {task}",
+            disable=not progress,
+            unit="trial",
+        ):
             result.trials.append(run_trial(env, actor, task, seed, EPISODE_STEPS[task]))
         env.close()
         results[task] = result
@@ -199,22 +218,35 @@ def main_table(runs: list[dict]) -> str:
         cells.append(f"{mean_time:.2f}" if mean_time is not None else "—")
         cells.append(str(per_window) if per_window is not None else "—")
         lines.append(f"| {run['method']} | " + " | ".join(cells) + " |")
-    lines += ["", "Paper, real robot (a different setting: 30 trials each, for reference only):", "",
-              "| method | Cup | Latch | Egg | Full task | mean full-task time (s) | full-task successes / 60 min |",
-              "|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "Paper, real robot (a different setting: 30 trials each, for reference only):",
+        "",
+        "| method | Cup | Latch | Egg | Full task | mean full-task time (s) | full-task successes / 60 min |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for method, (cup, latch, egg, full_task, mean_time, per_hour) in PAPER_MAIN_TABLE.items():
-        lines.append(f"| {method} | {cup}/30 | {latch}/30 | {egg}/30 | {full_task}/30 | {mean_time:.2f} | {per_hour} |")
+        lines.append(
+            f"| {method} | {cup}/30 | {latch}/30 | {egg}/30 | {full_task}/30 | {mean_time:.2f} | {per_hour} |"
+        )
     return "\n".join(lines)
 
 
 def ablation_table(runs: list[dict], paper: dict[str, tuple[int, int, int]], title: str) -> str:
     """One of the paper's ablation tables: every paper row, with ours beside it where a run of that name exists."""
     ours = {run["method"]: run["tasks"] for run in runs}
-    lines = [f"**{title}** — ours (sim) | paper (real robot, out of 30)", "",
-             "| variant | Cup | Latch | Egg |", "|---|---|---|---|"]
+    lines = [
+        f"**{title}** — ours (sim) | paper (real robot, out of 30)",
+        "",
+        "| variant | Cup | Latch | Egg |",
+        "|---|---|---|---|",
+    ]
     for method, reference in paper.items():
         tasks = ours.get(method, {})
-        cells = [f"{_cell(tasks.get(t))} \\| {reference[i]}/30" for i, t in enumerate(("coffee_cup", "latch", "egg"))]
+        cells = [
+            f"{_cell(tasks.get(t))} \\| {reference[i]}/30"
+            for i, t in enumerate(("coffee_cup", "latch", "egg"))
+        ]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -223,6 +255,8 @@ def failure_table(runs: list[dict]) -> str:
     lines = ["| method | task | failures by name |", "|---|---|---|"]
     for run in runs:
         for task, entry in run["tasks"].items():
-            failures = ", ".join(f"{name} {count}" for name, count in sorted(entry["failures"].items())) or "none"
+            failures = (
+                ", ".join(f"{name} {count}" for name, count in sorted(entry["failures"].items())) or "none"
+            )
             lines.append(f"| {run['method']} | {TASK_TITLES[task]} | {failures} |")
     return "\n".join(lines)

@@ -3,9 +3,8 @@ deployable ``torl`` combination): no temporal windows, no optimiser, processors 
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from lerobot.configs import PreTrainedConfig
@@ -48,8 +47,11 @@ def make_passthrough_pre_post_processors(device: str | None):
     from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
 
     preprocessor = PolicyProcessorPipeline[dict[str, Any], dict[str, Any]](
-        steps=[RenameObservationsProcessorStep(rename_map={}), AddBatchDimensionProcessorStep(),
-               DeviceProcessorStep(device=device or "cpu")],
+        steps=[
+            RenameObservationsProcessorStep(rename_map={}),
+            AddBatchDimensionProcessorStep(),
+            DeviceProcessorStep(device=device or "cpu"),
+        ],
         name=POLICY_PREPROCESSOR_DEFAULT_NAME,
     )
     postprocessor = PolicyProcessorPipeline[PolicyAction, PolicyAction](

@@ -48,8 +48,12 @@ class RefinerConfig:
     # torl (full), rlt (no wrench context, no IC critic, BC toward A_ref, reference dropout),
     # no_wrench_context, no_ic_critic.
     variant: str = "torl"
-    reference_dropout: float = 0.5  # [decision] RLT only: prob. of zeroing A_ref in the actor input while training
-    actor_output_bound: float = 5.0  # [decision] soft tanh bound on the normalised chunk (std units of q_t deltas)
+    reference_dropout: float = (
+        0.5  # [decision] RLT only: prob. of zeroing A_ref in the actor input while training
+    )
+    actor_output_bound: float = (
+        5.0  # [decision] soft tanh bound on the normalised chunk (std units of q_t deltas)
+    )
     exploration_sigma: float = 0.1  # [decision] Gaussian noise on the normalised chunk during collection
     exploration_clip: float = 0.25
 
@@ -148,7 +152,9 @@ class EstimatorConfig:
         from lerobot_torl.data.schema import valid_stage_labels
 
         if not valid_stage_labels(self.stage_labels):
-            raise ConfigError(f"estimator.stage_labels must be non-empty and unique, got {list(self.stage_labels)}")
+            raise ConfigError(
+                f"estimator.stage_labels must be non-empty and unique, got {list(self.stage_labels)}"
+            )
         for name in ("window", "d_model", "num_layers", "num_heads", "consecutive_chunks"):
             check_range(f"estimator.{name}", getattr(self, name), low=1)
         check_range("estimator.confidence_threshold", self.confidence_threshold, 0.0, 1.0)
@@ -182,13 +188,17 @@ def load_refiner_config(stage: str, path: str | Path | None = None, **overrides)
     """Read ``configs/refiners/<stage>.yaml`` (or ``path``) into a ``RefinerConfig``."""
     path = Path(path) if path is not None else _configs_dir() / "refiners" / f"{stage}.yaml"
     if not path.is_file():
-        raise FileNotFoundError(f"refiner config {path} not found; stages with configs: {list(REFINED_STAGES)}")
+        raise FileNotFoundError(
+            f"refiner config {path} not found; stages with configs: {list(REFINED_STAGES)}"
+        )
     data = yaml.safe_load(path.read_text()) or {}
     data.update(overrides)
     return _from_dict(RefinerConfig, data, str(path))
 
 
-def load_stage2_config(path: str | Path | None = None) -> tuple[LearnerConfig, ScheduleConfig, EstimatorConfig]:
+def load_stage2_config(
+    path: str | Path | None = None,
+) -> tuple[LearnerConfig, ScheduleConfig, EstimatorConfig]:
     """Read ``configs/stage2.yaml`` (sections learner, schedule, estimator)."""
     path = Path(path) if path is not None else _configs_dir() / "stage2.yaml"
     data = yaml.safe_load(Path(path).read_text()) or {}

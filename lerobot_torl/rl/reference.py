@@ -26,8 +26,9 @@ class WrenchHistory:
 
     def __init__(self, dims: ContextDims):
         self.dims = dims
-        self.buffer = WrenchHistoryBuffer(fps=FPS, history_len=dims.history,
-                                          history_window_s=HISTORY_SPACING_S * dims.history)
+        self.buffer = WrenchHistoryBuffer(
+            fps=FPS, history_len=dims.history, history_window_s=HISTORY_SPACING_S * dims.history
+        )
 
     def reset(self, wrench: np.ndarray) -> None:
         self.buffer.reset()
@@ -47,7 +48,14 @@ class TorlReferenceSide:
     pre-processor, and calls ``reference_query``; A_ref / W_ref are the first K steps.
     """
 
-    def __init__(self, policy_path: str, dims: ContextDims, task_description: str, token_encoder_path: str | None = None, device: str = "cpu"):
+    def __init__(
+        self,
+        policy_path: str,
+        dims: ContextDims,
+        task_description: str,
+        token_encoder_path: str | None = None,
+        device: str = "cpu",
+    ):
         import torch
         from lerobot.policies.factory import make_pre_post_processors
 
@@ -56,8 +64,11 @@ class TorlReferenceSide:
         self.torch = torch
         self.policy = TorlReferencePolicy.from_pretrained(policy_path).to(device).eval()
         # The checkpoint's own device step says where it was trained; the query runs where it is asked to.
-        self.preprocessor, _ = make_pre_post_processors(self.policy.config, pretrained_path=policy_path,
-                                                        preprocessor_overrides={"device_processor": {"device": str(device)}})
+        self.preprocessor, _ = make_pre_post_processors(
+            self.policy.config,
+            pretrained_path=policy_path,
+            preprocessor_overrides={"device_processor": {"device": str(device)}},
+        )
         self.token_encoder = None
         if token_encoder_path is not None:
             from lerobot_torl.policies.torl_reference.token_encoder import VLATokenEncoder
@@ -67,8 +78,10 @@ class TorlReferenceSide:
         cfg = self.policy.config
         spacing = cfg.wrench_history_window_s / cfg.wrench_history_len
         if cfg.wrench_history_len != dims.history or abs(spacing - HISTORY_SPACING_S) > 1e-6:
-            raise ValueError(f"{policy_path}: the reference's wrench history ({cfg.wrench_history_len} samples over "
-                             f"{cfg.wrench_history_window_s} s) differs from Stage II's ({dims.history} samples, {HISTORY_SPACING_S} s apart)")
+            raise ValueError(
+                f"{policy_path}: the reference's wrench history ({cfg.wrench_history_len} samples over "
+                f"{cfg.wrench_history_window_s} s) differs from Stage II's ({dims.history} samples, {HISTORY_SPACING_S} s apart)"
+            )
 
     def reset(self) -> None:
         self.policy.reset()
@@ -86,7 +99,10 @@ class TorlReferenceSide:
         torch = self.torch
         from lerobot_torl.data import schema
 
-        raw: dict[str, Any] = {schema.STATE: torch.as_tensor(obs["agent_pos"])[None], schema.WRENCH: torch.as_tensor(obs["wrench"])[None]}
+        raw: dict[str, Any] = {
+            schema.STATE: torch.as_tensor(obs["agent_pos"])[None],
+            schema.WRENCH: torch.as_tensor(obs["wrench"])[None],
+        }
         for cam, image in obs.get("pixels", {}).items():
             raw[schema.image_key(cam)] = torch.as_tensor(image).permute(2, 0, 1)[None].float() / 255.0
         return self.query_lerobot(raw, obs["wrench_history"])
@@ -109,11 +125,19 @@ class TorlReferenceSide:
         batch[WRENCH_HISTORY] = torch.as_tensor(centred, dtype=torch.float32, device=self.device)[None]
         result = self.policy.reference_query(batch, token_encoder=self.token_encoder)
         if result.z_vla is None:
-            raise ValueError("the reference returned no z_vla: pass the trained token encoder (--env.token_encoder_path)")
+            raise ValueError(
+                "the reference returned no z_vla: pass the trained token encoder (--env.token_encoder_path)"
+            )
         k = self.dims.chunk
         if result.actions_absolute.shape[1] < k:
-            raise ValueError(f"the reference predicts {result.actions_absolute.shape[1]} steps, fewer than K={k}")
-        w_ref = result.wrench_future[0, :k].cpu().numpy() if result.wrench_future is not None else np.repeat(w[None], k, axis=0)
+            raise ValueError(
+                f"the reference predicts {result.actions_absolute.shape[1]} steps, fewer than K={k}"
+            )
+        w_ref = (
+            result.wrench_future[0, :k].cpu().numpy()
+            if result.wrench_future is not None
+            else np.repeat(w[None], k, axis=0)
+        )
         return ReferenceQuery(
             z_vla=result.z_vla[0].float().cpu().numpy(),
             proprio=raw[schema.STATE].reshape(-1).detach().cpu().numpy().astype(np.float32),
@@ -124,11 +148,15 @@ class TorlReferenceSide:
         )
 
 
-def token_encoder_width(token_encoder_path: str | None, z_vla_dim: int | None = None, flag_prefix: str = "--") -> int:
+def token_encoder_width(
+    token_encoder_path: str | None, z_vla_dim: int | None = None, flag_prefix: str = "--"
+) -> int:
     """z_vla's width read from a trained token encoder (the refiner's z_vla comes from it); ``flag_prefix``
     names the CLI flags in the errors (``--env.`` for the sim, ``--`` on the robot)."""
     if token_encoder_path is None:
-        raise ValueError(f"{flag_prefix}reference_path needs {flag_prefix}token_encoder_path (the refiner's z_vla comes from the frozen token encoder)")
+        raise ValueError(
+            f"{flag_prefix}reference_path needs {flag_prefix}token_encoder_path (the refiner's z_vla comes from the frozen token encoder)"
+        )
     import json
     from pathlib import Path
 
@@ -139,5 +167,7 @@ def token_encoder_width(token_encoder_path: str | None, z_vla_dim: int | None = 
         raise FileNotFoundError(f"{flag_prefix}token_encoder_path: {encoder_config} not found")
     width = int(json.loads(encoder_config.read_text())["d_vl"])
     if z_vla_dim is not None and z_vla_dim != width:
-        raise ValueError(f"{flag_prefix}z_vla_dim={z_vla_dim} but the token encoder at {token_encoder_path} gives z_vla of width {width}; drop the flag")
+        raise ValueError(
+            f"{flag_prefix}z_vla_dim={z_vla_dim} but the token encoder at {token_encoder_path} gives z_vla of width {width}; drop the flag"
+        )
     return width

@@ -17,7 +17,6 @@ Keys (teleop): takeover key/pedal, ``s`` success, ``f`` failure, ``q`` end episo
         --dataset.num_episodes=20 --dataset.fps=20 --dataset.push_to_hub=false
 """
 
-
 import logging
 import time
 from dataclasses import dataclass, field
@@ -25,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_torl.data import schema
 from lerobot_torl.config_errors import ConfigError, check_range
+from lerobot_torl.data import schema
 
 logger = logging.getLogger("torl-record")
 
@@ -58,13 +57,19 @@ def _record_config_class():
 
         def __post_init__(self) -> None:
             if self.teleop is None:
-                raise ConfigError("torl-record needs a teleoperator: --teleop.type=piper_pika_teleop (see docs/hardware.md)")
+                raise ConfigError(
+                    "torl-record needs a teleoperator: --teleop.type=piper_pika_teleop (see docs/hardware.md)"
+                )
             if self.resume:
-                raise ConfigError("torl-record writes each session atomically and cannot --resume; record a new dataset and merge")
+                raise ConfigError(
+                    "torl-record writes each session atomically and cannot --resume; record a new dataset and merge"
+                )
             if not self.dataset.repo_id:
                 raise ConfigError("--dataset.repo_id is required (e.g. local/latch_demos)")
             if not self.dataset.single_task:
-                raise ConfigError('--dataset.single_task is required (the language instruction, e.g. "lock the latch")')
+                raise ConfigError(
+                    '--dataset.single_task is required (the language instruction, e.g. "lock the latch")'
+                )
             check_range("--image_height", self.image_height, low=16, allow_none=True)
             check_range("--image_width", self.image_width, low=16, allow_none=True)
             if (self.image_height is None) != (self.image_width is None):
@@ -75,7 +80,9 @@ def _record_config_class():
             check_range("--dataset.episode_time_s", self.dataset.episode_time_s, low=0, low_open=True)
             check_range("--dataset.reset_time_s", self.dataset.reset_time_s, low=0)
             if not schema.valid_stage_labels(self.stage_labels):
-                raise ConfigError(f"--stage_labels must be a non-empty list of unique names, got {self.stage_labels}")
+                raise ConfigError(
+                    f"--stage_labels must be a non-empty list of unique names, got {self.stage_labels}"
+                )
 
     return TorlRecordConfig
 
@@ -89,14 +96,18 @@ def _schema_options(cfg, robot) -> schema.SchemaOptions:
         # A pad configured 6 x 8 would deliver grids the (8, 6, 3) column cannot hold without scrambling them.
         for pad, pad_cfg in (getattr(robot.config, "tactile", None) or {}).items():
             if (pad_cfg.rows, pad_cfg.cols) != schema.TAXEL_SHAPE[:2]:
-                raise ValueError(f"--taxels: --robot.tactile.{pad} is {pad_cfg.rows} x {pad_cfg.cols} taxels, the schema's "
-                                 f"observation.tactile.{pad} column is {schema.TAXEL_SHAPE} (rows, cols, axis)")
+                raise ValueError(
+                    f"--taxels: --robot.tactile.{pad} is {pad_cfg.rows} x {pad_cfg.cols} taxels, the schema's "
+                    f"observation.tactile.{pad} column is {schema.TAXEL_SHAPE} (rows, cols, axis)"
+                )
     if cfg.image_height and cfg.image_width:
         shape = (cfg.image_height, cfg.image_width, 3)
     else:
         shapes = {(c.height, c.width, 3) for c in cams.values()}
         if len(shapes) > 1:
-            raise ValueError(f"cameras have different sizes {sorted(shapes)}; pass --image_height/--image_width to resize")
+            raise ValueError(
+                f"cameras have different sizes {sorted(shapes)}; pass --image_height/--image_width to resize"
+            )
         shape = shapes.pop() if shapes else schema.SchemaOptions().image_shape
     return schema.SchemaOptions(
         cameras=tuple(c for c in schema.CAMERAS if c in cams),
@@ -140,7 +151,9 @@ class Recorder:
         if stage is None:
             return 0
         if stage >= len(self.options.stage_labels):
-            logger.warning("stage key %d has no label (stage_labels=%s); keeping 0", stage, self.options.stage_labels)
+            logger.warning(
+                "stage key %d has no label (stage_labels=%s); keeping 0", stage, self.options.stage_labels
+            )
             return 0
         return stage
 
@@ -165,7 +178,10 @@ class Recorder:
             state=state,
             wrench=np.array([obs[k] for k in schema.WRENCH_NAMES], dtype=np.float32),
             action=np.array([sent[k] for k in schema.ACTION_NAMES], dtype=np.float32),
-            images={cam: resize_image(np.asarray(obs[cam]), self.options.image_shape) for cam in self.options.cameras},
+            images={
+                cam: resize_image(np.asarray(obs[cam]), self.options.image_shape)
+                for cam in self.options.cameras
+            },
             taxels=self.robot.driver.observed_taxels() if self.options.include_taxels else None,
             is_intervention=human,
             stage=self._stage(),
@@ -193,7 +209,9 @@ class Recorder:
                 break
             if record and not np.all(np.isfinite(frame.wrench)):
                 # A stale pad (NaN wrench) would make the whole dataset invalid: drop this attempt.
-                logger.error("a fingertip pad went stale during the episode; discarding it (check the pad cables)")
+                logger.error(
+                    "a fingertip pad went stale during the episode; discarding it (check the pad cables)"
+                )
                 outcome = "stale"
                 break
             if record:
@@ -221,8 +239,13 @@ class Recorder:
         from lerobot_torl.data.io import DatasetWriter
 
         saved = stale_in_a_row = 0
-        with DatasetWriter(out_dir, self.cfg.dataset.repo_id, self.options, robot_type=self.robot.name,
-                           overwrite=self.cfg.overwrite) as writer:
+        with DatasetWriter(
+            out_dir,
+            self.cfg.dataset.repo_id,
+            self.options,
+            robot_type=self.robot.name,
+            overwrite=self.cfg.overwrite,
+        ) as writer:
             while saved < self.cfg.dataset.num_episodes and not self.stop_session:
                 logger.info("recording episode %d / %d", saved + 1, self.cfg.dataset.num_episodes)
                 outcome = self.run_episode(writer, record=True, duration_s=self.cfg.dataset.episode_time_s)
@@ -230,8 +253,12 @@ class Recorder:
                 if outcome == "stale":
                     self.discarded_stale += 1
                     if stale_in_a_row >= MAX_STALE_ATTEMPTS:
-                        logger.error("fingertip pads stale in %d attempts in a row: ending the session, keeping the "
-                                     "%d saved episode(s); check the pad cables/ports", stale_in_a_row, saved)
+                        logger.error(
+                            "fingertip pads stale in %d attempts in a row: ending the session, keeping the "
+                            "%d saved episode(s); check the pad cables/ports",
+                            stale_in_a_row,
+                            saved,
+                        )
                         self.stop_session = True
                 if outcome == "saved":
                     saved += 1
@@ -261,7 +288,11 @@ def record(cfg) -> Path:
             f"get_teleop_events (got {cfg.teleop.type})"
         )
     if cfg.dataset.fps != schema.FPS:
-        logger.warning("--dataset.fps=%d: the paper's rig and the project's models use %d Hz", cfg.dataset.fps, schema.FPS)
+        logger.warning(
+            "--dataset.fps=%d: the paper's rig and the project's models use %d Hz",
+            cfg.dataset.fps,
+            schema.FPS,
+        )
     out_dir = Path(cfg.dataset.root) if cfg.dataset.root else HF_LEROBOT_HOME / cfg.dataset.repo_id
     teleop.connect()
     robot.connect()
@@ -275,7 +306,9 @@ def record(cfg) -> Path:
     if cfg.dataset.push_to_hub:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        LeRobotDataset(cfg.dataset.repo_id, root=out_dir).push_to_hub(tags=cfg.dataset.tags, private=cfg.dataset.private)
+        LeRobotDataset(cfg.dataset.repo_id, root=out_dir).push_to_hub(
+            tags=cfg.dataset.tags, private=cfg.dataset.private
+        )
     return out_dir
 
 

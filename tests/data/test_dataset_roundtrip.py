@@ -75,11 +75,20 @@ def test_taxels_and_video_cameras_round_trip(tmp_path, capfd, monkeypatch):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     monkeypatch.delenv("SVT_LOG", raising=False)
-    root = write_synthetic_dataset(tmp_path / "video", episodes=1, length=12, cameras=("wrist",),
-                                   image_shape=(32, 32, 3), use_videos=True, include_taxels=True)
+    root = write_synthetic_dataset(
+        tmp_path / "video",
+        episodes=1,
+        length=12,
+        cameras=("wrist",),
+        image_shape=(32, 32, 3),
+        use_videos=True,
+        include_taxels=True,
+    )
     written = capfd.readouterr()
     # SVT-AV1 prints ~70 lines per video and libav its muxer passes unless the writer quiets them (errors stay).
-    chatter = [line for line in (written.out + written.err).splitlines() if line.startswith(("Svt[", "[mp4 @"))]
+    chatter = [
+        line for line in (written.out + written.err).splitlines() if line.startswith(("Svt[", "[mp4 @"))
+    ]
     assert chatter == [] and "Traceback" not in written.err
     info = json.loads((root / "meta" / "info.json").read_text())
     assert info["features"]["observation.images.wrist"]["dtype"] == "video"
@@ -87,7 +96,11 @@ def test_taxels_and_video_cameras_round_trip(tmp_path, capfd, monkeypatch):
     ds = LeRobotDataset("local/synthetic", root=root)
     item = ds[5]
     assert item[schema.tactile_key("left")].shape == schema.TAXEL_SHAPE
-    np.testing.assert_allclose(item[schema.tactile_key("right")].numpy(), np.full(schema.TAXEL_SHAPE, 0.05 + 1, np.float32), atol=1e-6)
+    np.testing.assert_allclose(
+        item[schema.tactile_key("right")].numpy(),
+        np.full(schema.TAXEL_SHAPE, 0.05 + 1, np.float32),
+        atol=1e-6,
+    )
     image = item["observation.images.wrist"].numpy()
     want = expected_image(0, 0, 5, (32, 32, 3)).transpose(2, 0, 1) / 255.0
     assert np.abs(image - want).mean() < 0.05  # video is lossy, but it is the same picture
@@ -100,10 +113,13 @@ def test_writer_error_leaves_the_existing_dataset_untouched_and_no_temp_dirs(syn
     shutil.copytree(synthetic_dataset, target)
     before = tree_digest(target)
     options = schema.SchemaOptions(cameras=(), use_videos=False)
-    with pytest.raises(RuntimeError, match="simulated crash"), DatasetWriter(target, "local/good", options, overwrite=True) as writer:
+    with (
+        pytest.raises(RuntimeError, match="simulated crash"),
+        DatasetWriter(target, "local/good", options, overwrite=True) as writer,
+    ):
         writer.add_frame(schema.Frame(np.zeros(7), np.zeros(12), np.zeros(7)), task="t")
         writer.save_episode()
-            raise RuntimeError("simulated crash")
+        raise RuntimeError("simulated crash")
     assert tree_digest(target) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good"]
 
@@ -113,8 +129,10 @@ def test_writer_refuses_to_replace_without_overwrite_and_rejects_empty_datasets(
         DatasetWriter(synthetic_dataset, "local/x").__enter__()
     from lerobot_torl.data.io import DatasetError
 
-    with pytest.raises(DatasetError, match="no episode was saved"), \
-            DatasetWriter(tmp_path / "empty", "local/empty", schema.SchemaOptions(cameras=(), use_videos=False)):
+    with (
+        pytest.raises(DatasetError, match="no episode was saved"),
+        DatasetWriter(tmp_path / "empty", "local/empty", schema.SchemaOptions(cameras=(), use_videos=False)),
+    ):
         pass
     assert not (tmp_path / "empty").exists()
 
@@ -139,9 +157,11 @@ def test_a_killed_writer_leaves_staging_that_the_next_write_removes_and_reports(
     from lerobot_torl.data.io import _lock
 
     out = tmp_path / "ds"
-    code = ("import sys, time\nfrom lerobot_torl.data.io import staged_output\n"
-            f"with staged_output({str(out)!r}) as stage:\n"
-            "    stage.mkdir(); (stage / 'frames.bin').write_bytes(b'x' * 100000); print('ready', flush=True); time.sleep(60)\n")
+    code = (
+        "import sys, time\nfrom lerobot_torl.data.io import staged_output\n"
+        f"with staged_output({str(out)!r}) as stage:\n"
+        "    stage.mkdir(); (stage / 'frames.bin').write_bytes(b'x' * 100000); print('ready', flush=True); time.sleep(60)\n"
+    )
     writer = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     assert writer.stdout.readline().strip() == "ready"
     os.kill(writer.pid, signal.SIGKILL)  # no cleanup runs, as when a recording is killed
@@ -171,12 +191,11 @@ def test_atomic_path_replaces_a_file_in_one_step_and_leaves_it_untouched_on_erro
     target = tmp_path / "sub" / "report.json"
     atomic_write_text(target, "first")
     assert target.read_text() == "first"
-    with pytest.raises(RuntimeError, match="writer died"):
-        with atomic_path(target) as tmp:
-            # beside the target, and never named like one: a leftover must not match a reader's *.json glob
-            assert tmp.parent == target.parent and tmp.suffix == ".tmp"
-            tmp.write_text("half")
-            raise RuntimeError("writer died")
+    with pytest.raises(RuntimeError, match="writer died"), atomic_path(target) as tmp:
+        # beside the target, and never named like one: a leftover must not match a reader's *.json glob
+        assert tmp.parent == target.parent and tmp.suffix == ".tmp"
+        tmp.write_text("half")
+        raise RuntimeError("writer died")
     assert target.read_text() == "first"
     assert sorted(p.name for p in target.parent.iterdir()) == ["report.json"]
     with atomic_path(target) as tmp:

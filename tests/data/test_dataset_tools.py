@@ -12,7 +12,12 @@ from dataset_tools.cli import main
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import load_columns
 
-STOCK_STATE_NAMES = [*schema.STATE_NAMES[:3], *schema.WRENCH_NAMES[:6], *schema.STATE_NAMES[3:], *schema.WRENCH_NAMES[6:]]
+STOCK_STATE_NAMES = [
+    *schema.STATE_NAMES[:3],
+    *schema.WRENCH_NAMES[:6],
+    *schema.STATE_NAMES[3:],
+    *schema.WRENCH_NAMES[6:],
+]
 
 
 def write_stock_recording(root, episodes=2, length=12):
@@ -20,7 +25,11 @@ def write_stock_recording(root, episodes=2, length=12):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     features = {
-        "observation.images.wrist": {"dtype": "image", "shape": (8, 10, 3), "names": ["height", "width", "channels"]},
+        "observation.images.wrist": {
+            "dtype": "image",
+            "shape": (8, 10, 3),
+            "names": ["height", "width", "channels"],
+        },
         schema.STATE: {"dtype": "float32", "shape": (len(STOCK_STATE_NAMES),), "names": STOCK_STATE_NAMES},
         schema.ACTION: {"dtype": "float32", "shape": (7,), "names": list(schema.ACTION_NAMES)},
         "intervention": {"dtype": "bool", "shape": (1,), "names": None},
@@ -28,16 +37,18 @@ def write_stock_recording(root, episodes=2, length=12):
     ds = LeRobotDataset.create("local/stock", fps=20, features=features, root=root, use_videos=False)
     for ep in range(episodes):
         for f in range(length):
-            values = {n: 0.0 for n in STOCK_STATE_NAMES}
+            values = dict.fromkeys(STOCK_STATE_NAMES, 0.0)
             values.update(dict(zip(schema.WRENCH_NAMES, expected_wrench(ep, f), strict=True)))
             values.update({n: 0.1 * i + 0.01 * f for i, n in enumerate(schema.STATE_NAMES)})
-            ds.add_frame({
-                "observation.images.wrist": np.full((8, 10, 3), f, np.uint8),
-                schema.STATE: np.array([values[n] for n in STOCK_STATE_NAMES], np.float32),
-                schema.ACTION: np.full(7, f, np.float32),
-                "intervention": np.array([f >= 8], bool),
-                "task": "cup",
-            })
+            ds.add_frame(
+                {
+                    "observation.images.wrist": np.full((8, 10, 3), f, np.uint8),
+                    schema.STATE: np.array([values[n] for n in STOCK_STATE_NAMES], np.float32),
+                    schema.ACTION: np.full(7, f, np.float32),
+                    "intervention": np.array([f >= 8], bool),
+                    "task": "cup",
+                }
+            )
         ds.save_episode()
     ds.finalize()
     return root
@@ -51,10 +62,25 @@ def test_from_state_splits_wrench_out_of_state_and_validates(tmp_path, capsys):
     assert tree_digest(src) == before, "from-state must never modify its input"
     capsys.readouterr()
     assert main(["validate", str(out)]) == 0, capsys.readouterr().out
-    cols = load_columns(out, ["episode_index", "frame_index", schema.STATE, schema.WRENCH, schema.IS_INTERVENTION, schema.STAGE, schema.DONE])
+    cols = load_columns(
+        out,
+        [
+            "episode_index",
+            "frame_index",
+            schema.STATE,
+            schema.WRENCH,
+            schema.IS_INTERVENTION,
+            schema.STAGE,
+            schema.DONE,
+        ],
+    )
     ep, f = cols["episode_index"], cols["frame_index"]
-    np.testing.assert_allclose(cols[schema.WRENCH], np.stack([expected_wrench(e, i) for e, i in zip(ep, f, strict=True)]), atol=1e-6)
-    np.testing.assert_allclose(cols[schema.STATE], np.stack([0.1 * np.arange(7) + 0.01 * i for i in f]), atol=1e-6)
+    np.testing.assert_allclose(
+        cols[schema.WRENCH], np.stack([expected_wrench(e, i) for e, i in zip(ep, f, strict=True)]), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        cols[schema.STATE], np.stack([0.1 * np.arange(7) + 0.01 * i for i in f]), atol=1e-6
+    )
     np.testing.assert_array_equal(cols[schema.IS_INTERVENTION], (f >= 8).astype(np.float32))
     np.testing.assert_array_equal(cols[schema.STAGE], 0)
     np.testing.assert_array_equal(cols[schema.DONE], f == 11)
@@ -131,7 +157,9 @@ def test_info_reports_counts_ratio_and_stage_histogram(synthetic_dataset, capsys
     assert summary["episodes"] == 2 and summary["frames"] == 60
     assert summary["intervention_ratio"] == pytest.approx(10 / 60)
     assert summary["stage_histogram"] == {"base": 30, "latch_lock": 30}
-    assert summary["wrench_range"]["left.fx"] == pytest.approx([0.0, float(expected_wrench(1, 29)[0])], abs=1e-5)
+    assert summary["wrench_range"]["left.fx"] == pytest.approx(
+        [0.0, float(expected_wrench(1, 29)[0])], abs=1e-5
+    )
     assert set(summary["cameras"]) == set(schema.CAMERAS)
     assert main(["info", str(synthetic_dataset)]) == 0
     assert "robot piper_pika (real rig:" in capsys.readouterr().out
@@ -159,10 +187,13 @@ def test_plot_writes_a_png_figure(synthetic_dataset, tmp_path):
 
 
 def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, monkeypatch):
-    import dataset_tools.plot as plot
     from torl_testing import expected_action, expected_human, write_synthetic_dataset
 
-    root = write_synthetic_dataset(tmp_path / "taxels", episodes=1, length=30, cameras=("global",), include_taxels=True)
+    import dataset_tools.plot as plot
+
+    root = write_synthetic_dataset(
+        tmp_path / "taxels", episodes=1, length=30, cameras=("global",), include_taxels=True
+    )
     figures = []
     monkeypatch.setattr(plot, "save_figure", lambda fig, out, dpi: figures.append(fig) or out)
 
@@ -179,8 +210,12 @@ def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, 
     switch_lines = [line for line in axis(fig, "left force [N]").lines if line.get_linestyle() == "--"]
     assert len(switch_lines) == int(np.abs(np.diff(human.astype(int))).sum()) == 2
     gripper, joints = axis(fig, "gripper [mm]"), axis(fig, "joint targets [rad]")
-    np.testing.assert_allclose(gripper.lines[0].get_ydata(), [1000 * expected_action(0, f)[6] for f in range(30)], rtol=1e-5)
-    assert len(joints.get_legend().get_texts()) == 6 and "gripper.pos" not in [t.get_text() for t in joints.get_legend().get_texts()]
+    np.testing.assert_allclose(
+        gripper.lines[0].get_ydata(), [1000 * expected_action(0, f)[6] for f in range(30)], rtol=1e-5
+    )
+    assert len(joints.get_legend().get_texts()) == 6 and "gripper.pos" not in [
+        t.get_text() for t in joints.get_legend().get_texts()
+    ]
     for ax in fig.axes:  # every legend of a trace sits right of its axes, not over the traces
         if ax.get_legend() is not None:
             assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1
@@ -189,17 +224,21 @@ def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, 
     assert len(images) == 2 and images[0].shape == schema.TAXEL_SHAPE[:2]
     np.testing.assert_allclose([images[0][0, 0], images[1][0, 0]], [0.29, 1.29], rtol=1e-5)
     assert main(["plot", str(root), "--episode", "0", "--frame", "3", "--out", str(tmp_path / "p.png")]) == 0
-    np.testing.assert_allclose([ax.images[0].get_array()[0, 0] for ax in figures[-1].axes if ax.images], [0.03, 1.03], rtol=1e-5)
+    np.testing.assert_allclose(
+        [ax.images[0].get_array()[0, 0] for ax in figures[-1].axes if ax.images], [0.03, 1.03], rtol=1e-5
+    )
     assert main(["plot", str(root), "--episode", "0", "--frame", "30", "--out", str(tmp_path / "p.png")]) == 1
 
 
 def test_viz_logs_wrench_taxels_stage_and_control_source_beside_lerobots_entities(tmp_path):
     import warnings
 
-    from torl_testing import write_synthetic_dataset
     from rerun.recording import load_recording
+    from torl_testing import write_synthetic_dataset
 
-    root = write_synthetic_dataset(tmp_path / "taxels", episodes=2, length=30, cameras=("global",), include_taxels=True)
+    root = write_synthetic_dataset(
+        tmp_path / "taxels", episodes=2, length=30, cameras=("global",), include_taxels=True
+    )
     out = tmp_path / "viz" / "ep1.rrd"
     assert main(["viz", str(root), "--episode", "1", "--save", str(out)]) == 0
     assert out.is_file() and not list(out.parent.glob(".*.tmp"))
@@ -213,9 +252,20 @@ def test_viz_logs_wrench_taxels_stage_and_control_source_beside_lerobots_entitie
     ours |= {f"/tactile/{p}" for p in schema.PADS} | {f"/tactile/{p}/normal" for p in schema.PADS}
     ours |= {"/stage/index", "/control_source/human", "/events"}
     assert lerobots | ours <= paths, sorted(lerobots | ours - paths)
-    events = [t for c in chunks if c.entity_path == "/events" for t in c.to_record_batch().column("TextLog:text").to_pylist()]
+    events = [
+        t
+        for c in chunks
+        if c.entity_path == "/events"
+        for t in c.to_record_batch().column("TextLog:text").to_pylist()
+    ]
     # synthetic episode: base then latch_lock; policy, 5 human steps, policy
-    assert [e[0] for e in events] == ["stage -> base", "control -> policy", "stage -> latch_lock", "control -> human", "control -> policy"]
+    assert [e[0] for e in events] == [
+        "stage -> base",
+        "control -> policy",
+        "stage -> latch_lock",
+        "control -> human",
+        "control -> policy",
+    ]
     assert main(["viz", str(root), "--episode", "5", "--save", str(out)]) == 1
 
 
@@ -238,7 +288,9 @@ def test_push_dry_run_lists_files_and_prints_the_tactile_card(synthetic_dataset,
     assert main(["push", str(synthetic_dataset), "--repo-id", "someone/latchbox", "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "meta/info.json" in out and "data/chunk-000/file-000.parquet" in out
-    assert "observation.wrench" in out and "left.fx" in out and "force applied by the object on the pad" in out
+    assert (
+        "observation.wrench" in out and "left.fx" in out and "force applied by the object on the pad" in out
+    )
     assert "- tactile" in out
     paper = next(line for line in out.splitlines() if line.startswith("- **Paper:**"))
     assert "https://arxiv.org/abs/2606.09337" in paper and "TORL-VLA" in paper

@@ -22,8 +22,13 @@ from lerobot_torl.data.io import ColumnShapeError, load_columns
 @pytest.fixture(scope="module")
 def taxel_dataset(tmp_path_factory) -> Path:
     """1 episode x 6 frames with taxels and one PNG camera (read-only; copy before editing)."""
-    return write_synthetic_dataset(tmp_path_factory.mktemp("taxels") / "ds", episodes=1, length=6, cameras=("wrist",),
-                                   include_taxels=True)
+    return write_synthetic_dataset(
+        tmp_path_factory.mktemp("taxels") / "ds",
+        episodes=1,
+        length=6,
+        cameras=("wrist",),
+        include_taxels=True,
+    )
 
 
 @pytest.fixture
@@ -83,10 +88,14 @@ def test_transposed_taxels_are_reported_as_a_shape_not_passed_on_their_element_c
 
 def test_load_columns_refuses_to_reshape_a_bad_column(taxel_copy):
     replace_column(taxel_copy, schema.tactile_key("right"), transposed_taxels(6))
-    with pytest.raises(ColumnShapeError, match=r"column observation.tactile.right: rows have shape \(6, 8, 3\)"):
+    with pytest.raises(
+        ColumnShapeError, match=r"column observation.tactile.right: rows have shape \(6, 8, 3\)"
+    ):
         load_columns(taxel_copy, [schema.tactile_key("right")])
     good = load_columns(taxel_copy, [schema.tactile_key("left"), schema.WRENCH])  # other columns still load
-    assert good[schema.tactile_key("left")].shape == (6, *schema.TAXEL_SHAPE) and good[schema.WRENCH].shape == (6, 12)
+    assert good[schema.tactile_key("left")].shape == (6, *schema.TAXEL_SHAPE) and good[
+        schema.WRENCH
+    ].shape == (6, 12)
 
 
 def test_image_stored_at_another_size_than_declared_is_reported(capsys, taxel_copy):
@@ -99,13 +108,21 @@ def test_image_stored_at_another_size_than_declared_is_reported(capsys, taxel_co
     column = "observation.images.wrist"
     cells = table.column(column).to_pylist()
     buffer = io.BytesIO()
-    Image.fromarray(np.zeros((20, 16, 3), np.uint8)).save(buffer, format="PNG")  # declared (16, 20, 3): transposed
+    Image.fromarray(np.zeros((20, 16, 3), np.uint8)).save(
+        buffer, format="PNG"
+    )  # declared (16, 20, 3): transposed
     cells[2] = {"bytes": buffer.getvalue(), "path": None}
     index = table.schema.get_field_index(column)
-    table = table.set_column(index, table.schema.field(index), pa.array(cells, type=table.schema.field(index).type))
+    table = table.set_column(
+        index, table.schema.field(index), pa.array(cells, type=table.schema.field(index).type)
+    )
     pq.write_table(table, path)
     hits = [p for p in problems(capsys, taxel_copy) if p["check"] == "shape" and p["column"] == column]
-    assert hits and hits[0]["frame"] == 2 and "(20, 16, 3), meta/info.json declares (16, 20, 3)" in hits[0]["line"]
+    assert (
+        hits
+        and hits[0]["frame"] == 2
+        and "(20, 16, 3), meta/info.json declares (16, 20, 3)" in hits[0]["line"]
+    )
 
 
 def test_video_encoded_at_another_size_and_stats_of_another_shape_are_reported(capsys, taxel_copy):
@@ -117,12 +134,18 @@ def test_video_encoded_at_another_size_and_stats_of_another_shape_are_reported(c
     info_path.write_text(json.dumps(info))
     stats_path = taxel_copy / "meta" / "stats.json"
     stats = json.loads(stats_path.read_text())
-    stats[schema.WRENCH]["mean"] = np.reshape(stats[schema.WRENCH]["mean"], (2, 6)).tolist()  # 12 values, wrong shape
+    stats[schema.WRENCH]["mean"] = np.reshape(
+        stats[schema.WRENCH]["mean"], (2, 6)
+    ).tolist()  # 12 values, wrong shape
     stats_path.write_text(json.dumps(stats))
     found = problems(capsys, taxel_copy)
-    assert any(p["check"] == "shape" and p["column"] == key and "(20, 16, 3)" in p["line"] for p in found), found
-    assert any(p["check"] == "stats" and p["column"] == schema.WRENCH and "shape (2, 6), expected (12,)" in p["line"]
-               for p in found), found
+    assert any(p["check"] == "shape" and p["column"] == key and "(20, 16, 3)" in p["line"] for p in found), (
+        found
+    )
+    assert any(
+        p["check"] == "stats" and p["column"] == schema.WRENCH and "shape (2, 6), expected (12,)" in p["line"]
+        for p in found
+    ), found
 
 
 def test_from_state_rejects_ragged_state_rows_naming_the_file(tmp_path, capsys):
@@ -138,9 +161,16 @@ def test_from_state_rejects_ragged_state_rows_naming_the_file(tmp_path, capsys):
 
 
 def test_writer_refuses_a_transposed_taxel_grid_instead_of_reshaping_it(tmp_path):
-    frame = schema.Frame(state=np.zeros(7), wrench=np.zeros(12), action=np.zeros(7),
-                         taxels={"left": np.zeros((6, 8, 3)), "right": np.zeros((8, 6, 3))})
-    with pytest.raises(ValueError, match=r"observation.tactile.left: got an array of shape \(6, 8, 3\), the schema expects \(8, 6, 3\)"):
+    frame = schema.Frame(
+        state=np.zeros(7),
+        wrench=np.zeros(12),
+        action=np.zeros(7),
+        taxels={"left": np.zeros((6, 8, 3)), "right": np.zeros((8, 6, 3))},
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"observation.tactile.left: got an array of shape \(6, 8, 3\), the schema expects \(8, 6, 3\)",
+    ):
         frame.to_lerobot("t")
     with pytest.raises(ValueError, match=r"observation.wrench: got an array of shape \(2, 6\)"):
         schema.Frame(state=np.zeros(7), wrench=np.zeros((2, 6)), action=np.zeros(7)).to_lerobot("t")

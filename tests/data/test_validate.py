@@ -33,8 +33,12 @@ def edit_column(root: Path, column: str, edit) -> None:
     field = table.schema.field(column)
     values = table.column(column).combine_chunks()
     if pa.types.is_fixed_size_list(field.type):
-        flat = values.flatten().to_numpy(zero_copy_only=False).reshape(len(values), field.type.list_size).copy()
-        new = pa.FixedSizeListArray.from_arrays(pa.array(edit(flat).reshape(-1), type=field.type.value_type), field.type.list_size)
+        flat = (
+            values.flatten().to_numpy(zero_copy_only=False).reshape(len(values), field.type.list_size).copy()
+        )
+        new = pa.FixedSizeListArray.from_arrays(
+            pa.array(edit(flat).reshape(-1), type=field.type.value_type), field.type.list_size
+        )
     else:
         new = pa.array(edit(values.to_numpy(zero_copy_only=False).copy()), type=field.type)
     table = table.set_column(table.schema.get_field_index(column), field, new)
@@ -134,16 +138,40 @@ MUTATIONS = [
     ("nan_wrench", lambda r: edit_column(r, schema.WRENCH, _nan), "non_finite", schema.WRENCH),
     ("inf_state", lambda r: edit_column(r, schema.STATE, _inf), "non_finite", schema.STATE),
     ("wrench_outlier", lambda r: edit_column(r, schema.WRENCH, _outlier), "wrench_outlier", schema.WRENCH),
-    ("control_source_value", lambda r: edit_column(r, schema.IS_INTERVENTION, _source_two), "control_source", schema.IS_INTERVENTION),
+    (
+        "control_source_value",
+        lambda r: edit_column(r, schema.IS_INTERVENTION, _source_two),
+        "control_source",
+        schema.IS_INTERVENTION,
+    ),
     ("stage_out_of_range", lambda r: edit_column(r, schema.STAGE, _stage_nine), "stage_labels", schema.STAGE),
-    ("stage_label_names_missing", lambda r: edit_info(r, lambda i: i["features"][schema.STAGE].pop("labels")), "stage_labels", schema.STAGE),
-    ("timestamps_not_monotonic", lambda r: edit_column(r, "timestamp", _timestamps_backwards), "timestamps", "timestamp"),
+    (
+        "stage_label_names_missing",
+        lambda r: edit_info(r, lambda i: i["features"][schema.STAGE].pop("labels")),
+        "stage_labels",
+        schema.STAGE,
+    ),
+    (
+        "timestamps_not_monotonic",
+        lambda r: edit_column(r, "timestamp", _timestamps_backwards),
+        "timestamps",
+        "timestamp",
+    ),
     ("truncated_parquet", _truncate, "unreadable_file", None),
     ("episode_length_mismatch", _episode_length, "episode_length", None),
     ("stats_missing", lambda r: (r / "meta" / "stats.json").unlink(), "stats", None),
     ("stats_wrong_size", lambda r: edit_stats(r), "stats", schema.WRENCH),
-    ("unknown_camera", lambda r: edit_info(r, lambda i: i["features"].update(
-        {"observation.images.front": dict(i["features"]["observation.images.wrist"])})), "extra_column", "observation.images.front"),
+    (
+        "unknown_camera",
+        lambda r: edit_info(
+            r,
+            lambda i: i["features"].update(
+                {"observation.images.front": dict(i["features"]["observation.images.wrist"])}
+            ),
+        ),
+        "extra_column",
+        "observation.images.front",
+    ),
 ]
 
 # Built from scratch with a deviating feature list (what a wrong recorder would write).
@@ -182,12 +210,16 @@ def test_malformed_dataset_is_reported_and_left_untouched(capsys, dataset_copy, 
     before = tree_digest(dataset_copy)
     rc, report = run_validate(capsys, dataset_copy)
     assert rc == 1
-    hits = [p for p in report["problems"] if p["check"] == check and (column is None or p["column"] == column)]
+    hits = [
+        p for p in report["problems"] if p["check"] == check and (column is None or p["column"] == column)
+    ]
     assert hits, f"expected a '{check}' problem on {column}, got {[p['line'] for p in report['problems']]}"
     assert tree_digest(dataset_copy) == before
 
 
-@pytest.mark.parametrize("case, change, check, column", FEATURE_MUTATIONS, ids=[m[0] for m in FEATURE_MUTATIONS])
+@pytest.mark.parametrize(
+    "case, change, check, column", FEATURE_MUTATIONS, ids=[m[0] for m in FEATURE_MUTATIONS]
+)
 def test_dataset_written_with_wrong_features_is_reported(capsys, tmp_path, case, change, check, column):
     root = tmp_path / case
     write_with_features(root, change)
@@ -218,5 +250,9 @@ def test_not_a_dataset_exits_2_with_the_reason(capsys, tmp_path, synthetic_datas
     rc = main(["validate", str(path)])
     err = capsys.readouterr().err
     assert rc == 2
-    assert {"missing_dir": "no such directory", "plain_dir": "missing meta/info.json",
-            "bad_json": "not valid JSON", "v2_dataset": "is not v3.x"}[make] in err
+    assert {
+        "missing_dir": "no such directory",
+        "plain_dir": "missing meta/info.json",
+        "bad_json": "not valid JSON",
+        "v2_dataset": "is not v3.x",
+    }[make] in err

@@ -72,7 +72,9 @@ def test_processor_step_adds_centred_scaled_history_and_future_residuals(synthet
 
 
 def test_history_is_resampled_when_the_dataset_fps_differs(tmp_path):
-    root = write_synthetic_dataset(tmp_path / "fps30", episodes=1, length=70, fps=30, cameras=(), image_shape=(8, 8, 3))
+    root = write_synthetic_dataset(
+        tmp_path / "fps30", episodes=1, length=70, fps=30, cameras=(), image_shape=(8, 8, 3)
+    )
     from lerobot_torl.data.io import load_wrench_table
 
     table = WrenchWindowTable(load_wrench_table(root), fps=30)
@@ -117,11 +119,16 @@ def test_step_is_a_pass_through_without_index_and_round_trips_its_config(tmp_pat
     from lerobot_torl.data.processor_steps import WRENCH_HISTORY, WrenchWindowsProcessorStep
 
     step = WrenchWindowsProcessorStep(wrench_std=[2.0] * 12, dataset_root=str(synthetic_dataset), fps=20)
-    transition = {TransitionKey.OBSERVATION: {schema.WRENCH: torch.zeros(1, 12)}, TransitionKey.COMPLEMENTARY_DATA: {}}
+    transition = {
+        TransitionKey.OBSERVATION: {schema.WRENCH: torch.zeros(1, 12)},
+        TransitionKey.COMPLEMENTARY_DATA: {},
+    }
     assert WRENCH_HISTORY not in step(transition)[TransitionKey.OBSERVATION]
     pipeline = PolicyProcessorPipeline(steps=[step], name="policy_preprocessor")
     pipeline.save_pretrained(tmp_path / "proc")
-    loaded = PolicyProcessorPipeline.from_pretrained(tmp_path / "proc", config_filename="policy_preprocessor.json")
+    loaded = PolicyProcessorPipeline.from_pretrained(
+        tmp_path / "proc", config_filename="policy_preprocessor.json"
+    )
     assert loaded.steps[0].get_config() == step.get_config()
 
 
@@ -132,21 +139,33 @@ def test_missing_wrench_stats_is_a_clear_error():
         wrench_std_from_stats({"observation.state": {"std": [1.0] * 7}})
 
 
-def test_saved_step_holds_no_dataset_path_and_reads_the_registered_training_dataset(synthetic_dataset, tmp_path):
+def test_saved_step_holds_no_dataset_path_and_reads_the_registered_training_dataset(
+    synthetic_dataset, tmp_path
+):
     """A checkpoint's preprocessor names no machine path; loaded for fine-tuning it reads the dataset trained on."""
     from lerobot.processor import PolicyProcessorPipeline, TransitionKey
 
     from lerobot_torl.data import processor_steps
-    from lerobot_torl.data.processor_steps import WRENCH_HISTORY, WrenchWindowsProcessorStep, register_training_dataset
+    from lerobot_torl.data.processor_steps import (
+        WRENCH_HISTORY,
+        WrenchWindowsProcessorStep,
+        register_training_dataset,
+    )
 
-    other = write_synthetic_dataset(tmp_path / "other", episodes=3, length=10, cameras=(), image_shape=(8, 8, 3))
+    other = write_synthetic_dataset(
+        tmp_path / "other", episodes=3, length=10, cameras=(), image_shape=(8, 8, 3)
+    )
     trained = WrenchWindowsProcessorStep(wrench_std=[1.0] * 12, dataset_root=str(other), fps=20)
     PolicyProcessorPipeline(steps=[trained], name="policy_preprocessor").save_pretrained(tmp_path / "proc")
     saved = (tmp_path / "proc" / "policy_preprocessor.json").read_text()
     assert str(other) not in saved and "dataset_root" not in saved
-    step = PolicyProcessorPipeline.from_pretrained(tmp_path / "proc", config_filename="policy_preprocessor.json").steps[0]
-    batch = {TransitionKey.OBSERVATION: {},
-             TransitionKey.COMPLEMENTARY_DATA: {"index": torch.tensor([45]), "episode_index": torch.tensor([1])}}
+    step = PolicyProcessorPipeline.from_pretrained(
+        tmp_path / "proc", config_filename="policy_preprocessor.json"
+    ).steps[0]
+    batch = {
+        TransitionKey.OBSERVATION: {},
+        TransitionKey.COMPLEMENTARY_DATA: {"index": torch.tensor([45]), "episode_index": torch.tensor([1])},
+    }
     processor_steps._training_dataset.clear()  # (the suite's autouse fixture clears it again afterwards)
     with pytest.raises(RuntimeError, match="knows no dataset"):
         step(batch)
@@ -172,7 +191,9 @@ def test_batch_from_another_dataset_is_detected(synthetic_dataset, tmp_path):
     from lerobot_torl.data.processor_steps import WrenchWindowsProcessorStep
 
     step = WrenchWindowsProcessorStep(wrench_std=[1.0] * 12, dataset_root=str(synthetic_dataset), fps=20)
-    batch = {TransitionKey.OBSERVATION: {},
-             TransitionKey.COMPLEMENTARY_DATA: {"index": torch.tensor([5]), "episode_index": torch.tensor([1])}}
+    batch = {
+        TransitionKey.OBSERVATION: {},
+        TransitionKey.COMPLEMENTARY_DATA: {"index": torch.tensor([5]), "episode_index": torch.tensor([1])},
+    }
     with pytest.raises(RuntimeError, match="episode_index differs"):
         step(batch)

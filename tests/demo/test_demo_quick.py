@@ -22,10 +22,18 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_quick_demo_runs_every_stage_and_writes_a_report_with_tables(tmp_path):
     out = tmp_path / "demo_output"
     env = {**os.environ, "HF_LEROBOT_HOME": str(tmp_path / "home"), "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
-    result = subprocess.run([sys.executable, "-m", "lerobot_torl.demo", "--quick", "--out", str(out)],
-                            capture_output=True, text=True, env=env, cwd=tmp_path, timeout=900)
+    result = subprocess.run(
+        [sys.executable, "-m", "lerobot_torl.demo", "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=900,
+    )
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
-    assert re.search(r"\[1/\d+\] record scripted demonstrations .*ETA", result.stdout), "progress display with ETA"
+    assert re.search(r"\[1/\d+\] record scripted demonstrations .*ETA", result.stdout), (
+        "progress display with ETA"
+    )
 
     state = json.loads((out / "pipeline.json").read_text())
     assert [s["status"] for s in state[:-1]] == ["ok"] * (len(state) - 1)
@@ -36,7 +44,9 @@ def test_quick_demo_runs_every_stage_and_writes_a_report_with_tables(tmp_path):
         assert re.search(rf"\| {re.escape(method)} \| " + r" \| ".join(cells) + r" \|", report), method
     assert "Starts from the references shipped under `models/latchbox/`" in report
     assert re.search(r"\| TORL-VLA \(latch refined\) \| — \| \d+/1 \| — \|", report)
-    assert "| TORL-VLA | 30/30 | 29/30 | 30/30 | 28/30 | 165.45 | 21 |" in report  # the paper's rows, labelled
+    assert (
+        "| TORL-VLA | 30/30 | 29/30 | 30/30 | 28/30 | 165.45 | 21 |" in report
+    )  # the paper's rows, labelled
     assert "small CPU run" in report and "### Failures by name" in report
     assert re.search(r"\| torl \| \d+ \| \d+ \|", report), "online refinement statistics"
     assert "Confusion (rows = ground truth" in report
@@ -45,7 +55,9 @@ def test_quick_demo_runs_every_stage_and_writes_a_report_with_tables(tmp_path):
     for plot in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report):
         assert (out / plot).is_file(), plot
     runs = sorted(p.relative_to(out / "eval").as_posix() for p in (out / "eval").rglob("*.json"))
-    shipped = sum(shipped_reference(task, fusion) is not None for task in SUBTASKS for fusion in ("torl", "none"))
+    shipped = sum(
+        shipped_reference(task, fusion) is not None for task in SUBTASKS for fusion in ("torl", "none")
+    )
     assert len(runs) == shipped + 1 and "latch/TORL-VLA_latch_refined.json" in runs, runs
 
 
@@ -63,7 +75,9 @@ def test_from_scratch_trains_every_reference_with_the_shipped_recipe_and_runs_th
     assert any("latch_torl" in c and "contact_n_action_steps=5" in c for c in shipped_here)
     assert not any("latch_none" in c and "contact_n_action_steps" in c for c in shipped_here)  # touch-blind
     # everything downstream uses the references trained here, none of the shipped ones
-    downstream = [c for c in commands if "torl-online" in c or "torl-eval protocol" in c or "torl-deploy" in c]
+    downstream = [
+        c for c in commands if "torl-online" in c or "torl-eval protocol" in c or "torl-deploy" in c
+    ]
     assert downstream and not any(str(MODELS_ROOT) in c for c in downstream)
     assert any(str(tmp_path / "references" / "latch_torl") in c for c in downstream)
 

@@ -33,7 +33,9 @@ def put_tool_at(kinematics):
 
     def put(env: LatchBoxEnv, position, yaw: float, opening: float) -> np.ndarray:
         physics = env.physics
-        q, err = kinematics.solve(np.asarray(position, float), grasp_rotation(yaw), physics.arm_q, iterations=300)
+        q, err = kinematics.solve(
+            np.asarray(position, float), grasp_rotation(yaw), physics.arm_q, iterations=300
+        )
         assert err < 1e-3, f"test pose unreachable ({err:.4f} m)"
         physics.data.qpos[physics.arm_qpos] = q
         physics.data.qvel[:] = 0

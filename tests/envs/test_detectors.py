@@ -20,10 +20,14 @@ def _hold(env, steps):
 def _place_cup_in_holder(env, floor_raise: float):
     physics = env.physics
     floor = physics.model.geom("cup_holder_floor").id
-    physics.model.geom_pos[floor][2] += floor_raise  # debris in the holder: the cup cannot go all the way down
+    physics.model.geom_pos[floor][2] += (
+        floor_raise  # debris in the holder: the cup cannot go all the way down
+    )
     seat = physics.site_pos("cup_holder_seat")
     lay = physics.layout
-    physics.set_free_body(physics.cup_qpos, [seat[0], seat[1], seat[2] + floor_raise + lay.cup_half_height + 0.0005])
+    physics.set_free_body(
+        physics.cup_qpos, [seat[0], seat[1], seat[2] + floor_raise + lay.cup_half_height + 0.0005]
+    )
     physics.settle()
     env.task_logic.subtasks[0].was_grasped = True  # as if the robot had carried it there and let go
 
@@ -89,7 +93,9 @@ def test_pressing_harder_is_what_locks_the_latch(make_env, force, locks):
     env.reset(seed=0)
     physics = env.physics
     detent = physics.params.detent
-    physics.data.qpos[physics.latch_qpos] = detent.detent_angle + detent.detent_width  # flipped down onto the detent
+    physics.data.qpos[physics.latch_qpos] = (
+        detent.detent_angle + detent.detent_width
+    )  # flipped down onto the detent
     physics.settle()
     bar_body = physics.model.body("latch").id
     action = np.r_[physics.arm_q, 0.07].astype(np.float32)
@@ -142,12 +148,14 @@ def test_egg_set_down_beside_its_holder_stops_and_is_a_drop(make_env):
     physics = env.physics
     seat = physics.site_pos("egg_holder_seat")
     adr = physics.egg_qpos
-    physics.data.qpos[adr:adr + 3] = [seat[0] + 0.02, seat[1], seat[2] + 0.01]
-    physics.data.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
+    physics.data.qpos[adr : adr + 3] = [seat[0] + 0.02, seat[1], seat[2] + 0.01]
+    physics.data.qpos[adr + 3 : adr + 7] = [1, 0, 0, 0]
     physics.data.qvel[:] = 0
     mujoco.mj_forward(physics.model, physics.data)
     start = physics.body_pos("egg").copy()
-    env.task_logic.subtasks[0].was_lifted = True  # as if the robot had carried it there and opened the gripper
+    env.task_logic.subtasks[
+        0
+    ].was_lifted = True  # as if the robot had carried it there and opened the gripper
     info = _hold(env, 100)
     assert info["failure"] == "drop" and info["failure"] in EGG_FAILURES
     assert np.linalg.norm(physics.body_pos("egg")[:2] - start[:2]) < 0.06  # stopped within a few cm

@@ -40,8 +40,13 @@ def test_same_seed_same_episode_different_seed_different_start(make_env):
 
 
 def test_observation_layout_and_rendering(make_env):
-    env = make_env("coffee_cup", obs_type="pixels_agent_pos", image_size=(48, 64), include_tactile=True,
-                   render_size=(60, 80))
+    env = make_env(
+        "coffee_cup",
+        obs_type="pixels_agent_pos",
+        image_size=(48, 64),
+        include_tactile=True,
+        render_size=(60, 80),
+    )
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     assert set(obs["pixels"]) == set(schema.CAMERAS)
@@ -89,7 +94,9 @@ def test_sim_modules_import_without_torch_or_lerobot():
     import subprocess
     import sys
 
-    code = ("import sys; import lerobot_torl.envs, lerobot_torl.envs.expert, lerobot_torl.envs.supervisor, "
-            "lerobot_torl.envs.cli; bad = [m for m in ('torch', 'lerobot') if m in sys.modules]; "
-            "assert not bad, bad")
+    code = (
+        "import sys; import lerobot_torl.envs, lerobot_torl.envs.expert, lerobot_torl.envs.supervisor, "
+        "lerobot_torl.envs.cli; bad = [m for m in ('torch', 'lerobot') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

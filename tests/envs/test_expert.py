@@ -36,8 +36,11 @@ def test_imperfection_is_seeded_and_changes_the_demonstration(make_env):
 
     clean_a, clean_b = actions(Imperfection.none(), 0), actions(Imperfection.none(), 1)
     np.testing.assert_array_equal(clean_a, clean_b)  # the clean expert has no randomness
-    noisy_a, noisy_a_again, noisy_b = (actions(Imperfection(), 0), actions(Imperfection(), 0),
-                                       actions(Imperfection(), 1))
+    noisy_a, noisy_a_again, noisy_b = (
+        actions(Imperfection(), 0),
+        actions(Imperfection(), 0),
+        actions(Imperfection(), 1),
+    )
     np.testing.assert_array_equal(noisy_a, noisy_a_again)  # reproducible per seed
     assert np.abs(noisy_a - noisy_b).max() > 1e-3  # different seeds, different demonstrations
     assert np.abs(noisy_a - clean_a).max() > 1e-3
@@ -60,7 +63,7 @@ def test_supervisor_takes_over_a_stalled_policy_and_hands_back(make_env):
     assert info["is_success"], info
     assert supervisor.interventions >= 3  # once per subtask: the policy never does anything itself
     assert sources[0] is False and any(sources)  # policy first, then the scripted human
-    assert not all(sources[sources.index(True):])  # ... and control was handed back at least once
+    assert not all(sources[sources.index(True) :])  # ... and control was handed back at least once
 
 
 def test_supervisor_reacts_to_force_near_the_egg_limit():

@@ -57,22 +57,37 @@ def test_env_config_makes_vector_env_with_schema_keys():
 
 def _hermetic_env(tmp_path):
     env = dict(os.environ)
-    env.update(HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "lerobot"), MUJOCO_GL=env.get("MUJOCO_GL", "egl"),
-               WANDB_MODE="disabled")
+    env.update(
+        HF_HUB_OFFLINE="1",
+        HF_LEROBOT_HOME=str(tmp_path / "lerobot"),
+        MUJOCO_GL=env.get("MUJOCO_GL", "egl"),
+        WANDB_MODE="disabled",
+    )
     return env
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("episodes, batch, use_async", [(2, 2, "true"), (1, 1, "false")], ids=["async", "sync"])
+@pytest.mark.parametrize(
+    "episodes, batch, use_async", [(2, 2, "true"), (1, 1, "false")], ids=["async", "sync"]
+)
 def test_lerobot_eval_runs_the_scripted_policy(tmp_path, episodes, batch, use_async):
     from lerobot_torl.policies.scripted.modeling_scripted import save_scripted_policy
 
     policy_dir = save_scripted_policy(tmp_path / "policy", task="latch")
     out = tmp_path / "eval"
-    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={policy_dir}", "--env.type=torl_latchbox", "--env.task=latch",
-           "--env.include_environment_state=true", "--env.observation_height=48", "--env.observation_width=64",
-           f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch}", f"--eval.use_async_envs={use_async}",
-           f"--output_dir={out}"]
+    cmd = [
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={policy_dir}",
+        "--env.type=torl_latchbox",
+        "--env.task=latch",
+        "--env.include_environment_state=true",
+        "--env.observation_height=48",
+        "--env.observation_width=64",
+        f"--eval.n_episodes={episodes}",
+        f"--eval.batch_size={batch}",
+        f"--eval.use_async_envs={use_async}",
+        f"--output_dir={out}",
+    ]
     result = subprocess.run(cmd, env=_hermetic_env(tmp_path), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     overall = json.loads((out / "eval_info.json").read_text())["overall"]
@@ -88,19 +103,35 @@ def test_scripted_policy_refuses_another_tasks_env():
     from lerobot_torl.policies.scripted.modeling_scripted import TorlScriptedPolicy
 
     policy = TorlScriptedPolicy(TorlScriptedConfig(task="egg"))
-    batch = {"observation.state": torch.zeros(1, 7), schema.WRENCH: torch.zeros(1, 12),
-             "observation.environment_state": torch.zeros(1, 31), "task": [TASK_DESCRIPTIONS["latch"]]}
-    with pytest.raises(ValueError, match=r"--policy.task=egg but the env runs the 'latch' task \(--env.task=latch\)"):
+    batch = {
+        "observation.state": torch.zeros(1, 7),
+        schema.WRENCH: torch.zeros(1, 12),
+        "observation.environment_state": torch.zeros(1, 31),
+        "task": [TASK_DESCRIPTIONS["latch"]],
+    }
+    with pytest.raises(
+        ValueError, match=r"--policy.task=egg but the env runs the 'latch' task \(--env.task=latch\)"
+    ):
         policy.select_action(batch)
 
 
 @pytest.mark.slow
 def test_lerobot_eval_of_a_scripted_policy_on_another_task_names_both(tmp_path):
     # The check must see what lerobot-eval really passes (the env's task description through the processors).
-    cmd = [str(BIN / "lerobot-eval"), "--policy.type=torl_scripted", "--policy.task=egg", "--env.type=torl_latchbox",
-           "--env.task=latch", "--env.include_environment_state=true", "--env.observation_height=48",
-           "--env.observation_width=64", "--eval.n_episodes=1", "--eval.batch_size=1", "--eval.use_async_envs=false",
-           f"--output_dir={tmp_path / 'eval'}"]
+    cmd = [
+        str(BIN / "lerobot-eval"),
+        "--policy.type=torl_scripted",
+        "--policy.task=egg",
+        "--env.type=torl_latchbox",
+        "--env.task=latch",
+        "--env.include_environment_state=true",
+        "--env.observation_height=48",
+        "--env.observation_width=64",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--eval.use_async_envs=false",
+        f"--output_dir={tmp_path / 'eval'}",
+    ]
     result = subprocess.run(cmd, env=_hermetic_env(tmp_path), capture_output=True, text=True, timeout=600)
     assert result.returncode != 0
     assert "--policy.task=egg but the env runs the 'latch' task" in result.stderr, result.stderr[-3000:]
@@ -109,14 +140,37 @@ def test_lerobot_eval_of_a_scripted_policy_on_another_task_names_both(tmp_path):
 @pytest.mark.slow
 def test_torl_sim_record_writes_a_valid_dataset(tmp_path):
     out = tmp_path / "demos"
-    cmd = [str(BIN / "torl-sim"), "record", "--task", "latch", "--episodes", "2", "--out", str(out),
-           "--image-size", "48", "64", "--taxels"]
+    cmd = [
+        str(BIN / "torl-sim"),
+        "record",
+        "--task",
+        "latch",
+        "--episodes",
+        "2",
+        "--out",
+        str(out),
+        "--image-size",
+        "48",
+        "64",
+        "--taxels",
+    ]
     result = subprocess.run(cmd, env=_hermetic_env(tmp_path), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    validate = subprocess.run([str(BIN / "torl-dataset"), "validate", str(out)], env=_hermetic_env(tmp_path),
-                              capture_output=True, text=True, timeout=300)
+    validate = subprocess.run(
+        [str(BIN / "torl-dataset"), "validate", str(out)],
+        env=_hermetic_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert validate.returncode == 0, validate.stdout[-3000:] + validate.stderr[-2000:]
-    info = subprocess.run([str(BIN / "torl-dataset"), "info", str(out)], env=_hermetic_env(tmp_path), capture_output=True, text=True, timeout=300)
+    info = subprocess.run(
+        [str(BIN / "torl-dataset"), "info", str(out)],
+        env=_hermetic_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert "robot piper_pika_sim (MuJoCo sim twin" in info.stdout, info.stdout + info.stderr[-2000:]
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -136,10 +190,16 @@ def test_torl_sim_record_writes_a_valid_dataset(tmp_path):
 
 
 def test_torl_sim_rejects_bad_arguments(tmp_path):
-    result = subprocess.run([str(BIN / "torl-sim"), "record", "--task", "latch", "--episodes", "0", "--out",
-                             str(tmp_path / "x")], capture_output=True, text=True)
+    result = subprocess.run(
+        [str(BIN / "torl-sim"), "record", "--task", "latch", "--episodes", "0", "--out", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 2 and "--episodes" in result.stderr
-    result = subprocess.run([str(BIN / "torl-sim"), "record", "--task", "cups", "--episodes", "1", "--out",
-                             str(tmp_path / "x")], capture_output=True, text=True)
+    result = subprocess.run(
+        [str(BIN / "torl-sim"), "record", "--task", "cups", "--episodes", "1", "--out", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 2 and "--task" in result.stderr
     assert not (tmp_path / "x").exists()

@@ -7,8 +7,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from lerobot_torl.envs.model import (ARM_JOINTS, CAMERAS, GRIPPER_MAX_OPENING, PAD_LENGTH, PAD_WIDTH, TAXEL_COLS,
-                                     TAXEL_ROWS, build_model, load_piper_kinematics)
+from lerobot_torl.envs.model import (
+    ARM_JOINTS,
+    CAMERAS,
+    GRIPPER_MAX_OPENING,
+    PAD_LENGTH,
+    PAD_WIDTH,
+    TAXEL_COLS,
+    TAXEL_ROWS,
+    build_model,
+    load_piper_kinematics,
+)
 
 # sha256 of the published AgileX Piper numbers (MIT-licensed source) as canonical JSON (sorted keys): the packaged
 # copy must stay those numbers, and the package and its tests read nothing outside the repository.
@@ -22,7 +31,10 @@ def model():
 
 def test_packaged_kinematics_match_the_published_numbers():
     packaged = load_piper_kinematics()
-    assert hashlib.sha256(json.dumps(packaged, sort_keys=True).encode()).hexdigest() == PUBLISHED_KINEMATICS_SHA256
+    assert (
+        hashlib.sha256(json.dumps(packaged, sort_keys=True).encode()).hexdigest()
+        == PUBLISHED_KINEMATICS_SHA256
+    )
     assert packaged["home_qpos"] == [0, 1.57, -1.3485, 0, 0, 0]
 
 

@@ -23,7 +23,7 @@ def test_wrench_equals_taxel_sum_and_contact_forces(make_env, put_tool_at):
     physics = env.physics
     taxels, wrench = physics.sensors.read(physics.data)
     for k in range(2):
-        np.testing.assert_allclose(wrench[6 * k: 6 * k + 3], taxels[k].sum(axis=(0, 1)), atol=1e-9)
+        np.testing.assert_allclose(wrench[6 * k : 6 * k + 3], taxels[k].sum(axis=(0, 1)), atol=1e-9)
     reference = contact_wrench_reference(physics.model, physics.data, physics.sensors)
     np.testing.assert_allclose(wrench, reference, atol=1e-6 + 1e-6 * np.abs(reference).max())
     # Both pads are pressed by the egg: +z (into the pad) is the object's push, a few newtons each.
@@ -46,8 +46,9 @@ def test_no_contact_reads_zero_clean(make_env):
 
 
 def test_sensor_realism_noise_quantisation_and_sample_hold(make_env):
-    realism = SensorRealism(rate_hz=100.0, force_noise_std=0.05, force_resolution=0.01, force_drift_std=0.0,
-                            torque_drift_std=0.0)
+    realism = SensorRealism(
+        rate_hz=100.0, force_noise_std=0.05, force_resolution=0.01, force_drift_std=0.0, torque_drift_std=0.0
+    )
     env = make_env("egg", randomize=False, sensor_realism=realism)
     obs, _ = env.reset(seed=1)
     samples, times = [], []

@@ -18,7 +18,9 @@ def arm_q():
     return ready_pose()
 
 
-def latch_obs(supervisor, arm_q, *, tool_minus_bar=(0.0, 0.0, 0.0), pads=(0.0, 0.0), opening=READY_OPENING, angle=1.8):
+def latch_obs(
+    supervisor, arm_q, *, tool_minus_bar=(0.0, 0.0, 0.0), pads=(0.0, 0.0), opening=READY_OPENING, angle=1.8
+):
     """An observation with the tool at the ready pose and the bar placed so that tool - bar = ``tool_minus_bar``."""
     tcp = supervisor.expert.kin.forward(arm_q)[0]
     env = np.zeros(len(ENV_STATE_NAMES))
@@ -39,7 +41,9 @@ def test_closing_beside_the_bar_alarms_but_closing_on_it_does_not(arm_q):
     beside = latch_obs(sup, arm_q, tool_minus_bar=(0.0, 0.02, 0.0), opening=0.025)
     assert sup.check(beside, LATCH_INFO, command(beside, 0.012)) == "closing_beside_bar"
     assert sup.check(beside, LATCH_INFO, command(beside, 0.025)) is None  # still open: approaching
-    on_bar = latch_obs(sup, arm_q, tool_minus_bar=(0.012, 0.003, 0.003), opening=0.025)  # along the bar is fine
+    on_bar = latch_obs(
+        sup, arm_q, tool_minus_bar=(0.012, 0.003, 0.003), opening=0.025
+    )  # along the bar is fine
     assert sup.check(on_bar, LATCH_INFO, command(on_bar, 0.012)) is None
     past_the_end = latch_obs(sup, arm_q, tool_minus_bar=(0.025, 0.0, 0.0), opening=0.025)
     assert sup.check(past_the_end, LATCH_INFO, command(past_the_end, 0.012)) == "closing_beside_bar"

@@ -20,9 +20,13 @@ def test_open_loop_oracle_loses_a_scene_the_force_servo_wins(make_env, task):
     expert = ScriptedExpert(task, Imperfection.none())
     oracle = ScriptedExpert(task, Imperfection.none(), force_feedback=False)
     outcomes = [(run_episode(env, expert, seed), run_episode(env, oracle, seed)) for seed in SEEDS]
-    summary = {seed: (e["is_success"], o["failure"] or ("success" if o["is_success"] else "timeout"))
-               for seed, (e, o) in zip(SEEDS, outcomes)}
-    assert any(e["is_success"] and not o["is_success"] for e, o in outcomes), f"{task}: vision was enough {summary}"
+    summary = {
+        seed: (e["is_success"], o["failure"] or ("success" if o["is_success"] else "timeout"))
+        for seed, (e, o) in zip(SEEDS, outcomes)
+    }
+    assert any(e["is_success"] and not o["is_success"] for e, o in outcomes), (
+        f"{task}: vision was enough {summary}"
+    )
     assert any(o["is_success"] for _, o in outcomes), f"{task}: the oracle's plan itself is broken {summary}"
 
 

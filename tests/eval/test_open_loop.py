@@ -29,7 +29,10 @@ def test_open_loop_report_measures_the_policy_against_the_demonstrations(synthet
     # The expert's gap is read off the very frames the report picked: |demonstrated a_0 - state|.
     dataset = LeRobotDataset("local/synthetic", root=synthetic_dataset)
     picks = np.random.default_rng(3).choice(len(dataset), size=6, replace=False)
-    gaps = [np.abs(dataset[int(i)]["action"].numpy() - dataset[int(i)]["observation.state"].numpy()) for i in picks]
+    gaps = [
+        np.abs(dataset[int(i)]["action"].numpy() - dataset[int(i)]["observation.state"].numpy())
+        for i in picks
+    ]
     np.testing.assert_allclose(report.expert_gap, np.median(gaps, axis=0), rtol=1e-6)
     # An untrained policy samples different chunks for different noise draws.
     assert report.spread.max() > 0

@@ -29,7 +29,9 @@ def test_shipped_split_is_held_out_from_training_seeds():
 
 def test_throughput_counts_successes_inside_the_window_including_resets():
     split = ScoringSplit(trials=5, reset_time_s=30.0, throughput_window_s=600.0)
-    result = TaskResult("full_task", [trial(True, 170), trial(False, 200, "drop"), trial(True, 150), trial(True, 100)])
+    result = TaskResult(
+        "full_task", [trial(True, 170), trial(False, 200, "drop"), trial(True, 150), trial(True, 100)]
+    )
     # clock: 170 ok(1) +30 -> 200; +200 = 400 (fail) +30 -> 430; +150 = 580 ok(2) +30 -> 610; +100 = 710 > 600
     assert result.throughput(split) == 2
     assert result.failure_counts() == {"drop": 1}
@@ -38,8 +40,15 @@ def test_throughput_counts_successes_inside_the_window_including_resets():
 
 def test_main_table_has_our_rows_and_the_paper_rows():
     split = ScoringSplit(trials=2)
-    results = {"latch": TaskResult("latch", [TrialResult("latch", 1, True, None, 100, 5.0, 3.0, 0.1),
-                                             TrialResult("latch", 2, False, "incomplete_lock", 400, 20.0, 3.0, 0.1)])}
+    results = {
+        "latch": TaskResult(
+            "latch",
+            [
+                TrialResult("latch", 1, True, None, 100, 5.0, 3.0, 0.1),
+                TrialResult("latch", 2, False, "incomplete_lock", 400, 20.0, 3.0, 0.1),
+            ],
+        )
+    }
     table = main_table([results_to_json("TORL-VLA (sim)", results, split)])
     assert "| TORL-VLA (sim) | — | 1/2 | — | — | — | — |" in table
     assert "| TORL-VLA | 30/30 | 29/30 | 30/30 | 28/30 | 165.45 | 21 |" in table
@@ -51,14 +60,21 @@ def test_protocol_scores_the_scripted_expert_on_the_sim_twin():
     from lerobot_torl.eval.scripted import ScriptedExpertActor
 
     split = ScoringSplit(trials=3)
-    results = run_protocol(ScriptedExpertActor, ("latch",), split, progress=False,
-                           env_kwargs={"obs_type": "agent_pos", "include_environment_state": True})
+    results = run_protocol(
+        ScriptedExpertActor,
+        ("latch",),
+        split,
+        progress=False,
+        env_kwargs={"obs_type": "agent_pos", "include_environment_state": True},
+    )
     latch = results["latch"]
     assert [t.seed for t in latch.trials] == split.seeds("latch")
     assert latch.successes >= 2, [(t.success, t.failure) for t in latch.trials]
     assert all(t.steps > 20 and np.isfinite(t.max_normal_force) for t in latch.trials)
     # the expert grips the bar at ~8 N: the recorded peak pad force must see it (it read a missing info key, always 0)
-    assert all(t.max_normal_force > 2.0 for t in latch.trials if t.success), [t.max_normal_force for t in latch.trials]
+    assert all(t.max_normal_force > 2.0 for t in latch.trials if t.success), [
+        t.max_normal_force for t in latch.trials
+    ]
 
 
 def test_newest_learner_checkpoint_is_found_in_a_torl_online_run(tmp_path):
@@ -81,8 +97,11 @@ def test_protocol_prompts_the_policy_with_the_envs_task_description_as_lerobot_e
     from lerobot_torl.eval import actors, cli
 
     prompts = {}
-    monkeypatch.setattr(actors, "LeRobotPolicyActor",
-                        lambda path, task_description, **kw: prompts.setdefault(path, task_description))
+    monkeypatch.setattr(
+        actors,
+        "LeRobotPolicyActor",
+        lambda path, task_description, **kw: prompts.setdefault(path, task_description),
+    )
     make_actor = cli.protocol_actor_factory("ckpt", "cpu", "method")
     for task in ("coffee_cup", "latch", "egg", "full_task"):
         prompts.clear()

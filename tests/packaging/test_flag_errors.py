@@ -15,22 +15,50 @@ BIN = Path(sys.executable).parent
 
 def _start(args: list[str], cwd: Path) -> subprocess.Popen:
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
-    return subprocess.Popen([str(BIN / args[0]), *args[1:]], cwd=cwd, env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    return subprocess.Popen(
+        [str(BIN / args[0]), *args[1:]],
+        cwd=cwd,
+        env=env,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
 
 
 @pytest.mark.slow
 def test_real_clis_name_the_wrong_flag_and_write_nothing(tmp_path):
     cases = {
-        "policy": (["lerobot-train", "--policy.type=torl_reference", "--policy.fusion=torll",
-                    "--dataset.repo_id=local/none", f"--dataset.root={tmp_path / 'no_dataset'}",
-                    "--policy.push_to_hub=false", f"--output_dir={tmp_path / 'train'}"],
-                   "--policy.fusion='torll' is not one of ['torl', 'ta_vla', 'forcevla', 'none']"),
-        "env": (["lerobot-eval", "--env.type=torl_latchbox", "--env.task=cupboard", "--policy.type=torl_scripted",
-                 f"--output_dir={tmp_path / 'eval'}"],
-                "--env.task='cupboard' is not a latch-box task; expected one of ['coffee_cup', 'latch', 'egg', 'full_task']"),
-        "schedule": (["torl-online", "--env.type=toy_latch", "--schedule.total_chunks=-5", f"--output_dir={tmp_path / 'online'}"],
-                     "torl-online: error: --schedule.total_chunks must be in [1, inf], got -5"),
+        "policy": (
+            [
+                "lerobot-train",
+                "--policy.type=torl_reference",
+                "--policy.fusion=torll",
+                "--dataset.repo_id=local/none",
+                f"--dataset.root={tmp_path / 'no_dataset'}",
+                "--policy.push_to_hub=false",
+                f"--output_dir={tmp_path / 'train'}",
+            ],
+            "--policy.fusion='torll' is not one of ['torl', 'ta_vla', 'forcevla', 'none']",
+        ),
+        "env": (
+            [
+                "lerobot-eval",
+                "--env.type=torl_latchbox",
+                "--env.task=cupboard",
+                "--policy.type=torl_scripted",
+                f"--output_dir={tmp_path / 'eval'}",
+            ],
+            "--env.task='cupboard' is not a latch-box task; expected one of ['coffee_cup', 'latch', 'egg', 'full_task']",
+        ),
+        "schedule": (
+            [
+                "torl-online",
+                "--env.type=toy_latch",
+                "--schedule.total_chunks=-5",
+                f"--output_dir={tmp_path / 'online'}",
+            ],
+            "torl-online: error: --schedule.total_chunks must be in [1, inf], got -5",
+        ),
     }
     # In parallel: each CLI spends most of its time importing torch and lerobot before it reads a flag.
     procs = {name: _start(args, tmp_path) for name, (args, _) in cases.items()}
@@ -43,19 +71,32 @@ def test_real_clis_name_the_wrong_flag_and_write_nothing(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [], "a rejected flag must not create any output"
 
 
-@pytest.mark.parametrize("flag, message", [
-    ("--env.type=torl_latchbox --env.reference_path=outputs/missing/pretrained_model",
-     "--env.reference_path='outputs/missing/pretrained_model': no such directory"),
-    ("--env.type=torl_latchbox --env.token_encoder_path=lerobot/encoder", "--env.token_encoder_path='lerobot/encoder': no such directory"),
-    ("--learner.gamma=1.5", "--learner.gamma must be in (0.0, 1.0], got 1.5"),
-    ("--learner.batch_size=0", "--learner.batch_size must be in [1, inf], got 0"),
-    ("--schedule.warmup_chunks=-1", "--schedule.warmup_chunks must be in [0, inf], got -1"),
-    ("--eval_episodes=-3", "--eval_episodes must be in [0, inf], got -3"),
-    ("--learner_port=70000", "--learner_port must be in [1, 65535], got 70000"),
-    ("--stage=latch", "--stage='latch' is not one of ['cup_insert', 'latch_lock', 'egg_grasp', 'egg_place']"),
-    ("--env.z_vla_dim=0", "--env.z_vla_dim must be in [1, inf], got 0"),
-])
-def test_torl_online_range_checks_every_run_number_before_creating_the_output(tmp_path, capsys, flag, message):
+@pytest.mark.parametrize(
+    "flag, message",
+    [
+        (
+            "--env.type=torl_latchbox --env.reference_path=outputs/missing/pretrained_model",
+            "--env.reference_path='outputs/missing/pretrained_model': no such directory",
+        ),
+        (
+            "--env.type=torl_latchbox --env.token_encoder_path=lerobot/encoder",
+            "--env.token_encoder_path='lerobot/encoder': no such directory",
+        ),
+        ("--learner.gamma=1.5", "--learner.gamma must be in (0.0, 1.0], got 1.5"),
+        ("--learner.batch_size=0", "--learner.batch_size must be in [1, inf], got 0"),
+        ("--schedule.warmup_chunks=-1", "--schedule.warmup_chunks must be in [0, inf], got -1"),
+        ("--eval_episodes=-3", "--eval_episodes must be in [0, inf], got -3"),
+        ("--learner_port=70000", "--learner_port must be in [1, 65535], got 70000"),
+        (
+            "--stage=latch",
+            "--stage='latch' is not one of ['cup_insert', 'latch_lock', 'egg_grasp', 'egg_place']",
+        ),
+        ("--env.z_vla_dim=0", "--env.z_vla_dim must be in [1, inf], got 0"),
+    ],
+)
+def test_torl_online_range_checks_every_run_number_before_creating_the_output(
+    tmp_path, capsys, flag, message
+):
     from lerobot_torl.rl.online import cli as online_cli
 
     flags = flag.split() if flag.startswith("--env.type") else ["--env.type=toy_latch", flag]

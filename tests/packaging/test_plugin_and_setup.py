@@ -99,7 +99,9 @@ def test_plugin_after_lerobot_policies_registers_everything_at_once():
 
 
 def test_doctor_lists_every_registration_and_exits_0():
-    result = subprocess.run([Path(sys.executable).parent / "torl-doctor"], capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [Path(sys.executable).parent / "torl-doctor"], capture_output=True, text=True, timeout=300
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "distribution: lerobot_policy_torl" in result.stdout
     from lerobot_torl.registry import REGISTRATION_MODULES
@@ -124,7 +126,9 @@ def test_doctor_reports_a_broken_registration_with_its_error():
 
 def _fake_python(directory: Path, name: str, version: str) -> None:
     path = directory / name
-    path.write_text(f"#!/bin/sh\nexec {sys.executable} -c 'import sys; sys.exit(0 if {version} >= (3, 12) else 1)' \"$@\"\n")
+    path.write_text(
+        f"#!/bin/sh\nexec {sys.executable} -c 'import sys; sys.exit(0 if {version} >= (3, 12) else 1)' \"$@\"\n"
+    )
     path.chmod(0o755)
 
 
@@ -134,17 +138,30 @@ def test_bootstrap_finds_python_312_or_newer_and_skips_older_ones(tmp_path):
     _fake_python(bin_dir, "python3.13", "(3, 11)")  # a python3.13 name that is really too old
     _fake_python(bin_dir, "python3.12", "(3, 12)")
     env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "HOME": str(tmp_path), "PYENV_ROOT": str(tmp_path / "nopyenv")}
-    found = subprocess.run([ROOT / "scripts" / "bootstrap.sh", "--find-python"], capture_output=True, text=True, env=env)
+    found = subprocess.run(
+        [ROOT / "scripts" / "bootstrap.sh", "--find-python"], capture_output=True, text=True, env=env
+    )
     assert found.returncode == 0 and found.stdout.strip() == str(bin_dir / "python3.12")
 
 
 def test_bootstrap_fails_clearly_without_a_suitable_python(tmp_path):
     # Nothing on PATH, no pyenv, and no fixed install paths to look at: no Python can be found on any machine.
-    env = {"PATH": "/nonexistent", "HOME": str(tmp_path), "PYENV_ROOT": str(tmp_path / "nopyenv"), "TORL_SYSTEM_PYTHONS": ""}
-    result = subprocess.run(["/bin/bash", ROOT / "scripts" / "bootstrap.sh"], capture_output=True, text=True,
-                            env={**env, "TORL_VENV": str(tmp_path / "venv")})
+    env = {
+        "PATH": "/nonexistent",
+        "HOME": str(tmp_path),
+        "PYENV_ROOT": str(tmp_path / "nopyenv"),
+        "TORL_SYSTEM_PYTHONS": "",
+    }
+    result = subprocess.run(
+        ["/bin/bash", ROOT / "scripts" / "bootstrap.sh"],
+        capture_output=True,
+        text=True,
+        env={**env, "TORL_VENV": str(tmp_path / "venv")},
+    )
     assert result.returncode == 1
-    assert "no Python >= 3.12 found" in result.stderr and "lerobot 0.6.1 needs Python >= 3.12" in result.stderr
+    assert (
+        "no Python >= 3.12 found" in result.stderr and "lerobot 0.6.1 needs Python >= 3.12" in result.stderr
+    )
     assert not (tmp_path / "venv").exists()
 
 
@@ -164,8 +181,17 @@ def test_bootstrap_says_in_one_line_what_to_install_when_it_cannot_install_ffmpe
     fake_id = bin_dir / "id"  # not root: bootstrap must not try apt-get
     fake_id.write_text("#!/bin/sh\necho 1000\n")
     fake_id.chmod(0o755)
-    env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "HOME": str(tmp_path), "TORL_VENV": str(_fake_venv(tmp_path, torchcodec_loads))}
-    result = subprocess.run(["/bin/bash", ROOT / "scripts" / "bootstrap.sh", "--check-ffmpeg"], capture_output=True, text=True, env=env)
+    env = {
+        "PATH": f"{bin_dir}:/usr/bin:/bin",
+        "HOME": str(tmp_path),
+        "TORL_VENV": str(_fake_venv(tmp_path, torchcodec_loads)),
+    }
+    result = subprocess.run(
+        ["/bin/bash", ROOT / "scripts" / "bootstrap.sh", "--check-ffmpeg"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert result.returncode == 0 and result.stdout == ""
     if torchcodec_loads:
         assert result.stderr == ""
@@ -183,7 +209,9 @@ def test_doctor_checks_that_dataset_videos_decode(capsys):
     assert by_what.get("video decoding with pyav") == "ok", rows
     torchcodec = [r for r in rows if r[1].startswith("torchcodec")]
     assert len(torchcodec) == 1
-    if torchcodec[0][0] == "ok":  # FFmpeg's libraries are installed (scripts/bootstrap.sh): torchcodec must decode too
+    if (
+        torchcodec[0][0] == "ok"
+    ):  # FFmpeg's libraries are installed (scripts/bootstrap.sh): torchcodec must decode too
         assert by_what.get("video decoding with torchcodec") == "ok", rows
     else:
         assert "apt-get install" in torchcodec[0][2] and "scripts/bootstrap.sh" in torchcodec[0][2]

@@ -15,7 +15,13 @@ ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models" / "latchbox"
 BIN = Path(sys.executable).parent
 SHIPPED = sorted(p.parent for p in MODELS.glob("*/config.json"))
-LAYOUT = ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json", "README.md")
+LAYOUT = (
+    "config.json",
+    "model.safetensors",
+    "policy_preprocessor.json",
+    "policy_postprocessor.json",
+    "README.md",
+)
 
 
 def test_references_are_shipped():
@@ -41,13 +47,27 @@ def test_shipped_model_has_the_layout_and_no_machine_paths(model):
 def test_lerobot_eval_scores_a_shipped_reference(tmp_path):
     model = MODELS / "latch_torl"
     out = tmp_path / "eval"
-    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "lerobot"), WANDB_MODE="disabled",
-               MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    env = dict(
+        os.environ,
+        HF_HUB_OFFLINE="1",
+        HF_LEROBOT_HOME=str(tmp_path / "lerobot"),
+        WANDB_MODE="disabled",
+        MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
+    )
     config = json.loads((model / "config.json").read_text())
-    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={model.relative_to(ROOT)}", "--policy.device=cpu",
-           "--env.type=torl_latchbox", "--env.task=latch", "--env.observation_height=48",
-           "--env.observation_width=64", "--eval.n_episodes=2", "--eval.batch_size=1", "--seed=1010000",
-           f"--output_dir={out}"]
+    cmd = [
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={model.relative_to(ROOT)}",
+        "--policy.device=cpu",
+        "--env.type=torl_latchbox",
+        "--env.task=latch",
+        "--env.observation_height=48",
+        "--env.observation_width=64",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=1",
+        "--seed=1010000",
+        f"--output_dir={out}",
+    ]
     result = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     info = json.loads((out / "eval_info.json").read_text())

@@ -17,5 +17,3 @@ from policy_helpers import build_small  # noqa: E402
 def small_policy_bundle(synthetic_dataset):
     torch.manual_seed(0)
     return build_small(synthetic_dataset)
-
-

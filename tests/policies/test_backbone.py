@@ -22,8 +22,10 @@ PI05_BASE_NUM_PARAMS = 3_616_757_520
 
 
 def _features(cfg, image_size=224):
-    cfg.input_features = {f"observation.images.{c}": PolicyFeature(FeatureType.VISUAL, (3, image_size, image_size))
-                          for c in CAMERAS}
+    cfg.input_features = {
+        f"observation.images.{c}": PolicyFeature(FeatureType.VISUAL, (3, image_size, image_size))
+        for c in CAMERAS
+    }
     cfg.input_features["observation.state"] = PolicyFeature(FeatureType.STATE, (7,))
     cfg.input_features["observation.wrench"] = PolicyFeature(FeatureType.STATE, (12,))
     cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
@@ -60,7 +62,12 @@ def test_pi05_size_shapes_on_meta_device(pi05_meta_policy):
     assert policy.model.vlm_width == 2048 and policy.model.expert_width == 1024
     pwe = policy.model.paligemma_with_expert
     text = pwe.paligemma.config.text_config
-    assert (text.num_hidden_layers, text.intermediate_size, text.num_attention_heads, text.head_dim) == (18, 16384, 8, 256)
+    assert (text.num_hidden_layers, text.intermediate_size, text.num_attention_heads, text.head_dim) == (
+        18,
+        16384,
+        8,
+        256,
+    )
     expert = pwe.gemma_expert.config
     assert (expert.num_hidden_layers, expert.intermediate_size, expert.hidden_size) == (18, 4096, 1024)
     assert pwe.paligemma.config.vision_config.hidden_size == 1152
@@ -89,16 +96,31 @@ def test_pi05_key_mapping_matches_pi05_checkpoint_names(pi05_meta_policy):
 
 
 def test_openpi_style_names_are_mapped():
-    state = {"action_time_mlp_in.weight": torch.zeros(1), "state_proj.weight": torch.zeros(1),
-             "paligemma_with_expert.paligemma.lm_head.weight": torch.ones(1)}
+    state = {
+        "action_time_mlp_in.weight": torch.zeros(1),
+        "state_proj.weight": torch.zeros(1),
+        "paligemma_with_expert.paligemma.lm_head.weight": torch.ones(1),
+    }
     mapped = pi05_checkpoint_to_backbone_keys(state)
-    assert set(mapped) == {"time_mlp_in.weight", "paligemma_with_expert.paligemma.lm_head.weight",
-                           "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"}
+    assert set(mapped) == {
+        "time_mlp_in.weight",
+        "paligemma_with_expert.paligemma.lm_head.weight",
+        "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight",
+    }
 
 
 def _small_policy(**kw):
-    cfg = _features(TorlReferenceConfig(backbone="small", tokenizer="torl_offline", device="cpu", chunk_size=10,
-                                        image_resolution=(32, 32), **kw), image_size=32)
+    cfg = _features(
+        TorlReferenceConfig(
+            backbone="small",
+            tokenizer="torl_offline",
+            device="cpu",
+            chunk_size=10,
+            image_resolution=(32, 32),
+            **kw,
+        ),
+        image_size=32,
+    )
     return TorlReferencePolicy(cfg)
 
 
@@ -108,8 +130,11 @@ def test_strict_backbone_loading_round_trips_and_fails_loudly(tmp_path):
     torch.manual_seed(0)
     source = _small_policy()
     # Save as a pi0.5 checkpoint would look: "model." prefix, LM head deduplicated.
-    state = {f"model.{k}": v.clone() for k, v in source.model.state_dict().items()
-             if k != "paligemma_with_expert.paligemma.lm_head.weight"}
+    state = {
+        f"model.{k}": v.clone()
+        for k, v in source.model.state_dict().items()
+        if k != "paligemma_with_expert.paligemma.lm_head.weight"
+    }
     good = tmp_path / "good"
     good.mkdir()
     save_file(state, str(good / "model.safetensors"))
@@ -127,7 +152,10 @@ def test_strict_backbone_loading_round_trips_and_fails_loudly(tmp_path):
     broken.pop("model.action_out_proj.weight")
     broken["model.unexpected.weight"] = torch.zeros(1)
     save_file(broken, str(bad / "model.safetensors"))
-    with pytest.raises(BackboneKeyMismatchError, match=r"(?s)missing \(1\).*action_out_proj.weight.*unexpected \(1\).*unexpected.weight"):
+    with pytest.raises(
+        BackboneKeyMismatchError,
+        match=r"(?s)missing \(1\).*action_out_proj.weight.*unexpected \(1\).*unexpected.weight",
+    ):
         load_pretrained_backbone(target.model, str(bad))
 
     wide = tmp_path / "wide"

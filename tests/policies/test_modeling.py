@@ -37,7 +37,9 @@ def _capture_windows(policy):
     return captured
 
 
-def test_history_reaching_forward_equals_hand_computed_centred_history(small_policy_bundle, synthetic_dataset):
+def test_history_reaching_forward_equals_hand_computed_centred_history(
+    small_policy_bundle, synthetic_dataset
+):
     policy, pre, _, meta = small_policy_bundle
     indices = (0, 7, 29, 45)
     batch = pre(training_batch(synthetic_dataset, policy, indices))
@@ -49,15 +51,24 @@ def test_history_reaching_forward_equals_hand_computed_centred_history(small_pol
     std = _wrench_std(meta)
     for row, index in enumerate(indices):
         episode, frame = _episode_frame(index)
-        expected = np.stack([
-            (expected_wrench(episode, max(frame - HISTORY_STEP_FRAMES * (9 - j), 0)) - expected_wrench(episode, frame)) / std
-            for j in range(10)
-        ])
+        expected = np.stack(
+            [
+                (
+                    expected_wrench(episode, max(frame - HISTORY_STEP_FRAMES * (9 - j), 0))
+                    - expected_wrench(episode, frame)
+                )
+                / std
+                for j in range(10)
+            ]
+        )
         np.testing.assert_allclose(captured[0][row].numpy(), expected, rtol=1e-5, atol=1e-5)
     # The newest sample is the current wrench itself, so its centred value is exactly zero.
     assert torch.all(captured[0][:, -1] == 0)
     # Frame 7: only t-0.2 s (frame 3) and t lie inside the episode; older samples are clamped and flagged.
-    assert torch.all(batch["observation.wrench_history_is_pad"][1, :8]) and not batch["observation.wrench_history_is_pad"][1, 8:].any()
+    assert (
+        torch.all(batch["observation.wrench_history_is_pad"][1, :8])
+        and not batch["observation.wrench_history_is_pad"][1, 8:].any()
+    )
 
 
 def test_future_wrench_targets_are_residuals_and_actions_are_deltas(small_policy_bundle, synthetic_dataset):
@@ -70,13 +81,23 @@ def test_future_wrench_targets_are_residuals_and_actions_are_deltas(small_policy
     std = _wrench_std(meta)
     for row, index in enumerate(indices):
         episode, frame = _episode_frame(index)
-        residual = np.stack([(expected_wrench(episode, min(frame + k, LENGTH - 1)) - expected_wrench(episode, frame)) / std
-                             for k in range(horizon)])
+        residual = np.stack(
+            [
+                (expected_wrench(episode, min(frame + k, LENGTH - 1)) - expected_wrench(episode, frame)) / std
+                for k in range(horizon)
+            ]
+        )
         np.testing.assert_allclose(target[row, :, 7:19].numpy(), residual, rtol=1e-5, atol=1e-5)
         # dims 0..6: delta chunk a_{t+k} - s_t in action-scale units
-        delta = np.stack([expected_action(episode, min(frame + k, LENGTH - 1)) - expected_state(episode, frame)
-                          for k in range(horizon)])
-        np.testing.assert_allclose((target[row, :, :7] * policy.action_scale).numpy(), delta, rtol=1e-4, atol=1e-5)
+        delta = np.stack(
+            [
+                expected_action(episode, min(frame + k, LENGTH - 1)) - expected_state(episode, frame)
+                for k in range(horizon)
+            ]
+        )
+        np.testing.assert_allclose(
+            (target[row, :, :7] * policy.action_scale).numpy(), delta, rtol=1e-4, atol=1e-5
+        )
         assert torch.all(target[row, :, 19:] == 0)
     # Past the episode end the residual steps are flagged as padding (and masked in the loss).
     assert batch["wrench_future_residual_is_pad"][1].tolist() == [k > LENGTH - 1 - 25 for k in range(horizon)]
@@ -104,33 +125,41 @@ def test_freshly_built_wrench_path_leaves_the_backbone_exactly_unchanged(fusion,
     ours = policy.flow_losses(batch, x, noise, time)
     images, img_masks = policy._preprocess_images(batch)
     tokens, masks = batch["observation.language.tokens"], batch["observation.language.attention_mask"]
-    backbone = policy.model.forward(images, img_masks, tokens, masks, x, noise, time)  # LeRobot's PI05Pytorch.forward
+    backbone = policy.model.forward(
+        images, img_masks, tokens, masks, x, noise, time
+    )  # LeRobot's PI05Pytorch.forward
     assert torch.equal(ours, backbone)
 
     sample_noise = torch.randn(2, policy.config.chunk_size, policy.config.max_action_dim)
     query = policy.reference_query(batch, noise=sample_noise)
-    pi05_x = policy.model.sample_actions(images, img_masks, tokens, masks, noise=sample_noise)  # LeRobot's sampler
+    pi05_x = policy.model.sample_actions(
+        images, img_masks, tokens, masks, noise=sample_noise
+    )  # LeRobot's sampler
     assert torch.equal(query.actions, policy.from_delta(pi05_x[..., :7], batch["observation.state"])[0])
     if policy.config.predict_future_wrench_effective:
         assert torch.equal(query.wrench_residual_normalised, pi05_x[..., 7:19])
 
     # The identity is not vacuous: once the wrench path's last projection is non-zero, loss and sample change.
     with torch.no_grad():
-        last = policy.guidance.horizon.out if policy.guidance.horizon is not None else policy.guidance.bypass.proj
+        last = (
+            policy.guidance.horizon.out
+            if policy.guidance.horizon is not None
+            else policy.guidance.bypass.proj
+        )
         last.bias.fill_(0.5)
     assert not torch.allclose(policy.flow_losses(batch, x, noise, time), backbone)
     assert not torch.allclose(policy.reference_query(batch, noise=sample_noise).actions, query.actions)
 
 
 VARIANTS = {
-    "torl": dict(fusion="torl"),
-    "torl_no_history": dict(fusion="torl", use_history_token=False),
-    "torl_no_future_wrench": dict(fusion="torl", predict_future_wrench=False),
-    "torl_no_moe": dict(fusion="torl", use_moe=False),
-    "torl_no_bypass": dict(fusion="torl", use_bypass=False),
-    "ta_vla": dict(fusion="ta_vla"),
-    "forcevla": dict(fusion="forcevla"),
-    "none": dict(fusion="none"),
+    "torl": {"fusion": "torl"},
+    "torl_no_history": {"fusion": "torl", "use_history_token": False},
+    "torl_no_future_wrench": {"fusion": "torl", "predict_future_wrench": False},
+    "torl_no_moe": {"fusion": "torl", "use_moe": False},
+    "torl_no_bypass": {"fusion": "torl", "use_bypass": False},
+    "ta_vla": {"fusion": "ta_vla"},
+    "forcevla": {"fusion": "forcevla"},
+    "none": {"fusion": "none"},
 }
 
 
@@ -155,11 +184,16 @@ def test_variant_trains_with_every_parameter_used(variant, synthetic_dataset):
     cfg = policy.config
     has = lambda part: any(part in n for n in names)  # noqa: E731
     assert has("guidance.") == (variant != "none")
-    assert has("guidance.moe.router") == (variant in ("torl", "torl_no_history", "torl_no_future_wrench",
-                                                       "torl_no_bypass", "forcevla"))
-    assert has("guidance.alpha") == (variant in ("torl", "torl_no_history", "torl_no_future_wrench", "torl_no_moe"))
+    assert has("guidance.moe.router") == (
+        variant in ("torl", "torl_no_history", "torl_no_future_wrench", "torl_no_bypass", "forcevla")
+    )
+    assert has("guidance.alpha") == (
+        variant in ("torl", "torl_no_history", "torl_no_future_wrench", "torl_no_moe")
+    )
     assert has("guidance.fusion.") == (variant not in ("ta_vla", "none"))
-    assert ("wrench_loss" in info) == (variant in ("torl", "torl_no_history", "torl_no_moe", "torl_no_bypass", "ta_vla"))
+    assert ("wrench_loss" in info) == (
+        variant in ("torl", "torl_no_history", "torl_no_moe", "torl_no_bypass", "ta_vla")
+    )
     if variant != "none":
         encoder_in = policy.guidance.encoder.net[0].in_features
         assert encoder_in == (12 if variant in ("torl_no_history", "forcevla") else 10 * 12)
@@ -250,8 +284,9 @@ def test_predict_future_wrench_absolute_is_current_plus_residual(small_policy_bu
     noise = torch.randn(2, policy.config.chunk_size, policy.config.max_action_dim)
     out = policy.predict_future_wrench(batch, noise=noise)
     current = torch.stack([torch.from_numpy(expected_wrench(*_episode_frame(i))) for i in (6, 36)])
-    torch.testing.assert_close(out["absolute"] - out["residual"], current[:, None].expand_as(out["absolute"]),
-                               rtol=1e-4, atol=1e-3)
+    torch.testing.assert_close(
+        out["absolute"] - out["residual"], current[:, None].expand_as(out["absolute"]), rtol=1e-4, atol=1e-3
+    )
     query = policy.reference_query(batch, noise=noise)
     assert torch.equal(query.wrench_future, out["absolute"])
     assert query.prefix_pooled.shape == (2, policy.model.vlm_width)
@@ -277,23 +312,32 @@ def test_validate_features_keeps_only_policy_inputs(synthetic_dataset):
 
     policy, *_ = build_small(synthetic_dataset)
     features = policy.config.input_features
-    assert set(features) == {"observation.images.global", "observation.images.fisheye", "observation.images.wrist",
-                             "observation.state", "observation.wrench"}
-    assert features["observation.wrench"].type is FeatureType.ENV  # normalised MEAN_STD, state stays QUANTILES
+    assert set(features) == {
+        "observation.images.global",
+        "observation.images.fisheye",
+        "observation.images.wrist",
+        "observation.state",
+        "observation.wrench",
+    }
+    assert (
+        features["observation.wrench"].type is FeatureType.ENV
+    )  # normalised MEAN_STD, state stays QUANTILES
     baseline, *_ = build_small(synthetic_dataset, fusion="none")
     assert "observation.wrench" not in baseline.config.input_features
 
 
 def test_missing_stats_is_a_clear_error(synthetic_dataset):
     from lerobot.configs import FeatureType, PolicyFeature
+    from policy_helpers import SMALL
 
     from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
     from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
-    from policy_helpers import SMALL
 
     cfg = TorlReferenceConfig(**SMALL, fusion="none")
-    cfg.input_features = {"observation.images.wrist": PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
-                          "observation.state": PolicyFeature(FeatureType.STATE, (7,))}
+    cfg.input_features = {
+        "observation.images.wrist": PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
+        "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
+    }
     cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
     policy = TorlReferencePolicy(cfg)
     with pytest.raises(RuntimeError, match="no dataset statistics"):
@@ -348,13 +392,21 @@ def _prompt_step(max_length: int):
     from lerobot_torl.policies.torl_reference.processor_torl_reference import TorlTokenizerProcessorStep
 
     pipeline = DataProcessorPipeline(
-        [Pi05PrepareStateTokenizerProcessorStep(), TorlTokenizerProcessorStep(tokenizer_name="torl_offline",
-                                                                               max_length=max_length)],
-        to_transition=lambda t: t, to_output=lambda t: t)
+        [
+            Pi05PrepareStateTokenizerProcessorStep(),
+            TorlTokenizerProcessorStep(tokenizer_name="torl_offline", max_length=max_length),
+        ],
+        to_transition=lambda t: t,
+        to_output=lambda t: t,
+    )
 
     def tokens(task: str, state: torch.Tensor) -> torch.Tensor:
-        out = pipeline({TransitionKey.OBSERVATION: {"observation.state": state},
-                        TransitionKey.COMPLEMENTARY_DATA: {"task": [task] * state.shape[0]}})
+        out = pipeline(
+            {
+                TransitionKey.OBSERVATION: {"observation.state": state},
+                TransitionKey.COMPLEMENTARY_DATA: {"task": [task] * state.shape[0]},
+            }
+        )
         return out[TransitionKey.OBSERVATION]["observation.language.tokens"]
 
     return tokens
@@ -372,7 +424,11 @@ def test_default_prompt_length_keeps_the_state_of_every_task():
         ids = tokens(description, states)
         assert ids.shape == (3, length)
         # The state is at the end of the prompt: a truncated prompt would give three equal rows.
-        assert not torch.equal(ids[0], ids[1]) and not torch.equal(ids[1], ids[2]) and not torch.equal(ids[0], ids[2])
+        assert (
+            not torch.equal(ids[0], ids[1])
+            and not torch.equal(ids[1], ids[2])
+            and not torch.equal(ids[0], ids[2])
+        )
 
 
 def test_prompt_longer_than_tokenizer_max_length_is_an_error_naming_the_flag():
@@ -405,7 +461,9 @@ def _query_frames(policy, pre, dataset, frames, contact_from=None, contact_force
     return queried
 
 
-def test_contact_replanning_cuts_the_chunk_only_while_a_pad_is_in_contact(small_policy_bundle, synthetic_dataset):
+def test_contact_replanning_cuts_the_chunk_only_while_a_pad_is_in_contact(
+    small_policy_bundle, synthetic_dataset
+):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     policy, pre, _, _ = small_policy_bundle
@@ -427,9 +485,13 @@ def test_contact_replanning_flags_are_checked():
     from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
 
     with pytest.raises(ConfigError, match="--policy.contact_n_action_steps"):
-        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", n_action_steps=5, contact_n_action_steps=6)
+        TorlReferenceConfig(
+            backbone="small", tokenizer="torl_offline", n_action_steps=5, contact_n_action_steps=6
+        )
     with pytest.raises(ConfigError, match="touch-blind"):
-        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", fusion="none", contact_n_action_steps=5)
+        TorlReferenceConfig(
+            backbone="small", tokenizer="torl_offline", fusion="none", contact_n_action_steps=5
+        )
     with pytest.raises(ConfigError, match="--policy.contact_force_threshold"):
         TorlReferenceConfig(backbone="small", tokenizer="torl_offline", contact_force_threshold=0.0)
 

@@ -17,9 +17,19 @@ STEP_LOG = re.compile(r"step:(\d+) .*? loss:([0-9.]+)")
 
 
 def _train(dataset: Path, out: Path, *extra: str, steps: int = 3, launcher: list[str] | None = None):
-    args = [*(launcher or [str(VENV_BIN / "lerobot-train")]), *SMALL_CLI,
-            f"--dataset.repo_id={REPO_ID}", f"--dataset.root={dataset}", f"--output_dir={out}", f"--steps={steps}",
-            "--batch_size=4", "--num_workers=0", "--wandb.enable=false", "--seed=7", *extra]
+    args = [
+        *(launcher or [str(VENV_BIN / "lerobot-train")]),
+        *SMALL_CLI,
+        f"--dataset.repo_id={REPO_ID}",
+        f"--dataset.root={dataset}",
+        f"--output_dir={out}",
+        f"--steps={steps}",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--wandb.enable=false",
+        "--seed=7",
+        *extra,
+    ]
     result = run_cli(args, cwd=ROOT)
     return result.stdout + result.stderr
 
@@ -31,8 +41,15 @@ def _losses(log: str) -> dict[int, float]:
 @pytest.fixture(scope="module")
 def trained_checkpoint(synthetic_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("train") / "run"
-    log = _train(synthetic_dataset, out, "--policy.optimizer_lr=1e-3", "--policy.scheduler_warmup_steps=0",
-                 "--log_freq=5", "--save_freq=10", steps=20)
+    log = _train(
+        synthetic_dataset,
+        out,
+        "--policy.optimizer_lr=1e-3",
+        "--policy.scheduler_warmup_steps=0",
+        "--log_freq=5",
+        "--save_freq=10",
+        steps=20,
+    )
     return out, log
 
 
@@ -43,7 +60,9 @@ def test_lerobot_train_learns_checkpoints_and_resumes(trained_checkpoint, synthe
     assert (losses[15] + losses[20]) / 2 < losses[5], f"loss did not decrease: {losses}"
     for step in ("000010", "000020"):
         model_dir = out / "checkpoints" / step / "pretrained_model"
-        assert (model_dir / "model.safetensors").is_file() and (model_dir / "policy_preprocessor.json").is_file()
+        assert (model_dir / "model.safetensors").is_file() and (
+            model_dir / "policy_preprocessor.json"
+        ).is_file()
     assert (out / "checkpoints" / "last").resolve().name == "000020"
     config = json.loads((out / "checkpoints/last/pretrained_model/config.json").read_text())
     assert config["type"] == "torl_reference" and config["backbone"] == "small" and config["fusion"] == "torl"
@@ -55,8 +74,17 @@ def test_lerobot_train_learns_checkpoints_and_resumes(trained_checkpoint, synthe
     data = json.loads(train_config.read_text())
     data["output_dir"] = str(resumed)
     train_config.write_text(json.dumps(data))
-    result = run_cli([str(VENV_BIN / "lerobot-train"), f"--config_path={train_config}", "--resume=true",
-                      "--steps=25", "--log_freq=5", "--save_freq=25"], cwd=ROOT)
+    result = run_cli(
+        [
+            str(VENV_BIN / "lerobot-train"),
+            f"--config_path={train_config}",
+            "--resume=true",
+            "--steps=25",
+            "--log_freq=5",
+            "--save_freq=25",
+        ],
+        cwd=ROOT,
+    )
     resumed_losses = _losses(result.stdout + result.stderr)
     assert sorted(resumed_losses) == [25], "resume must continue at step 21, not restart"
     assert (resumed / "checkpoints/000025/pretrained_model/model.safetensors").is_file()
@@ -64,11 +92,19 @@ def test_lerobot_train_learns_checkpoints_and_resumes(trained_checkpoint, synthe
 
 # ta_vla and forcevla train through the same factory path in test_modeling.py (every variant, every parameter
 # used); here the CLI flags themselves: the baseline, and all four torl ablation switches in one run.
-@pytest.mark.parametrize("variant", [
-    ["--policy.fusion=none"],
-    ["--policy.use_history_token=false", "--policy.predict_future_wrench=false", "--policy.use_moe=false",
-     "--policy.use_bypass=false"],
-], ids=["none", "torl_all_ablations"])
+@pytest.mark.parametrize(
+    "variant",
+    [
+        ["--policy.fusion=none"],
+        [
+            "--policy.use_history_token=false",
+            "--policy.predict_future_wrench=false",
+            "--policy.use_moe=false",
+            "--policy.use_bypass=false",
+        ],
+    ],
+    ids=["none", "torl_all_ablations"],
+)
 def test_lerobot_train_runs_variant_flags(variant, synthetic_dataset, tmp_path):
     log = _train(synthetic_dataset, tmp_path / "run", *variant, "--log_freq=1", "--save_freq=3")
     assert sorted(_losses(log)) == [1, 2, 3]
@@ -81,10 +117,26 @@ def test_lerobot_train_runs_variant_flags(variant, synthetic_dataset, tmp_path):
 
 
 def test_accelerate_two_gloo_processes_without_unused_parameters(synthetic_dataset, tmp_path):
-    launcher = [str(VENV_BIN / "accelerate"), "launch", "--multi_gpu", "--num_processes=2", "--num_machines=1",
-                "--mixed_precision=no", "--dynamo_backend=no", "-m", "lerobot.scripts.lerobot_train"]
-    log = _train(synthetic_dataset, tmp_path / "ddp", "--log_freq=2", "--save_freq=4", "--batch_size=2", steps=4,
-                 launcher=launcher)
+    launcher = [
+        str(VENV_BIN / "accelerate"),
+        "launch",
+        "--multi_gpu",
+        "--num_processes=2",
+        "--num_machines=1",
+        "--mixed_precision=no",
+        "--dynamo_backend=no",
+        "-m",
+        "lerobot.scripts.lerobot_train",
+    ]
+    log = _train(
+        synthetic_dataset,
+        tmp_path / "ddp",
+        "--log_freq=2",
+        "--save_freq=4",
+        "--batch_size=2",
+        steps=4,
+        launcher=launcher,
+    )
     assert "Effective batch size: 2 x 2 = 4" in log
     # DDP's reducer itself reports that every parameter received a gradient (LeRobot sets find_unused_parameters).
     assert log.count("did not find any unused parameters") == 2
@@ -94,10 +146,20 @@ def test_accelerate_two_gloo_processes_without_unused_parameters(synthetic_datas
 
 def test_lerobot_eval_runs_the_checkpoint_on_the_sim_twin(trained_checkpoint, tmp_path):
     out, _ = trained_checkpoint
-    result = run_cli([str(VENV_BIN / "lerobot-eval"), f"--policy.path={out}/checkpoints/last/pretrained_model",
-                      "--env.type=torl_latchbox", "--env.task=latch", "--env.episode_length=12",
-                      "--eval.n_episodes=1", "--eval.batch_size=1", "--eval.use_async_envs=false",
-                      f"--output_dir={tmp_path / 'eval'}"], cwd=ROOT)
+    result = run_cli(
+        [
+            str(VENV_BIN / "lerobot-eval"),
+            f"--policy.path={out}/checkpoints/last/pretrained_model",
+            "--env.type=torl_latchbox",
+            "--env.task=latch",
+            "--env.episode_length=12",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--eval.use_async_envs=false",
+            f"--output_dir={tmp_path / 'eval'}",
+        ],
+        cwd=ROOT,
+    )
     info = json.loads((tmp_path / "eval/eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1, result.stdout[-2000:]
 
@@ -112,10 +174,21 @@ def test_token_encoder_cli_trains_and_loads_frozen(trained_checkpoint, synthetic
     model_dir = out / "checkpoints/last/pretrained_model"
     from lerobot_torl.policies.torl_reference.token_encoder_cli import main
 
-    main(["train", f"--policy.path={model_dir}", f"--dataset.root={synthetic_dataset}",
-          f"--output_dir={tmp_path / 'enc'}", "--steps=8", "--batch_size=4", "--lr=1e-3"])
+    main(
+        [
+            "train",
+            f"--policy.path={model_dir}",
+            f"--dataset.root={synthetic_dataset}",
+            f"--output_dir={tmp_path / 'enc'}",
+            "--steps=8",
+            "--batch_size=4",
+            "--lr=1e-3",
+        ]
+    )
     printed = capsys.readouterr().out
-    first, last = map(float, re.search(r"reconstruction_loss first=([0-9.]+) last=([0-9.]+)", printed).groups())
+    first, last = map(
+        float, re.search(r"reconstruction_loss first=([0-9.]+) last=([0-9.]+)", printed).groups()
+    )
     assert last < first
     encoder = VLATokenEncoder.load(tmp_path / "enc")
     assert not any(p.requires_grad for p in encoder.parameters())
@@ -137,7 +210,14 @@ def test_token_encoder_cli_help_and_bad_path(tmp_path, capsys):
     help_text = capsys.readouterr().out
     assert "--policy.path" in help_text and "--dataset.root" in help_text
     with pytest.raises(SystemExit) as exit_info:
-        main(["train", f"--policy.path={tmp_path}", f"--dataset.root={tmp_path}", f"--output_dir={tmp_path / 'o'}"])
+        main(
+            [
+                "train",
+                f"--policy.path={tmp_path}",
+                f"--dataset.root={tmp_path}",
+                f"--output_dir={tmp_path / 'o'}",
+            ]
+        )
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert "--policy.path" in err and "no config.json" in err

@@ -11,7 +11,15 @@ SMALL_DIMS = ContextDims(z_vla=8)
 
 
 def small_refiner(variant: str = "torl", **kw) -> RefinerConfig:
-    return RefinerConfig(dims=SMALL_DIMS, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16, variant=variant, **kw)
+    return RefinerConfig(
+        dims=SMALL_DIMS,
+        hidden_dim=32,
+        actor_layers=2,
+        critic_layers=2,
+        group_embed_dim=16,
+        variant=variant,
+        **kw,
+    )
 
 
 def random_query(rng: np.random.Generator, dims: ContextDims = SMALL_DIMS) -> ReferenceQuery:
@@ -35,8 +43,15 @@ def learner_cfg():
     return LearnerConfig(batch_size=16)
 
 
-SMALL_REFERENCE = dict(backbone="small", tokenizer="torl_offline", device="cpu", chunk_size=10, n_action_steps=5,
-                       image_resolution=(32, 32), num_inference_steps=3)
+SMALL_REFERENCE = {
+    "backbone": "small",
+    "tokenizer": "torl_offline",
+    "device": "cpu",
+    "chunk_size": 10,
+    "n_action_steps": 5,
+    "image_resolution": (32, 32),
+    "num_inference_steps": 3,
+}
 
 
 def sim_like_observation(rng, image_shape=(16, 20, 3)):
@@ -44,7 +59,9 @@ def sim_like_observation(rng, image_shape=(16, 20, 3)):
         "agent_pos": rng.normal(0, 0.1, 7).astype(np.float32),
         "wrench": rng.normal(0, 1.0, 12).astype(np.float32),
         "wrench_history": rng.normal(0, 1.0, (10, 12)).astype(np.float32),
-        "pixels": {cam: rng.integers(0, 255, image_shape, dtype=np.uint8) for cam in ("global", "fisheye", "wrist")},
+        "pixels": {
+            cam: rng.integers(0, 255, image_shape, dtype=np.uint8) for cam in ("global", "fisheye", "wrist")
+        },
     }
 
 
@@ -70,9 +87,13 @@ def small_reference(synthetic_dataset, tmp_path_factory):
     side = TorlReferenceSide(str(out / "policy"), ContextDims(z_vla=8), "flip the latch", None)
     shapes = []
     original = side.policy.reference_query
-    side.policy.reference_query = lambda batch, **kw: shapes.append(original(batch, **kw).prefix_hidden.shape) or original(batch, **kw)
+    side.policy.reference_query = lambda batch, **kw: (
+        shapes.append(original(batch, **kw).prefix_hidden.shape) or original(batch, **kw)
+    )
     with pytest.raises(ValueError, match="token encoder"):
         side.query(sim_like_observation(np.random.default_rng(0)))
     _, n, d = shapes[0]
-    VLATokenEncoder(TokenEncoderConfig(d_vl=d, max_len=n, d_model=32, num_layers=1, num_heads=2, decoder_hidden=32)).save(out / "tok")
+    VLATokenEncoder(
+        TokenEncoderConfig(d_vl=d, max_len=n, d_model=32, num_layers=1, num_heads=2, decoder_hidden=32)
+    ).save(out / "tok")
     return out / "policy", out / "tok", d

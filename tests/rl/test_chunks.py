@@ -47,7 +47,9 @@ def test_boundary_detection_at_rho_int():
     flags = human_steps([0, 4, 5, 10, 0, 4, 0])
     labels = label_chunks(flags, np.zeros_like(flags), np.zeros(flags.shape, bool), gamma=0.99, rho_int=0.5)
     np.testing.assert_allclose(labels.rho, [0.0, 0.4, 0.5, 1.0, 0.0, 0.4, 0.0])
-    np.testing.assert_array_equal(labels.intervention_dominated, [False, False, True, True, False, False, False])
+    np.testing.assert_array_equal(
+        labels.intervention_dominated, [False, False, True, True, False, False, False]
+    )
     # only chunk 1 is policy-dominated and followed by an intervention-dominated chunk
     np.testing.assert_array_equal(labels.boundary, [False, True, False, False, False, False, False])
 

@@ -36,22 +36,34 @@ def stage_dataset(root, episodes=6, frames=60, seed=0):
 
 def test_torl_stage_train_and_eval_on_a_lerobot_dataset(tmp_path, capsys):
     stage_dataset(tmp_path / "ds")
-    metrics = stage_cli.main(["train", f"--dataset.root={tmp_path / 'ds'}", f"--output_dir={tmp_path / 'est'}", "--use_vla_token=false",
-                              "--epochs=40", "--held_out=0.34"])
+    metrics = stage_cli.main(
+        [
+            "train",
+            f"--dataset.root={tmp_path / 'ds'}",
+            f"--output_dir={tmp_path / 'est'}",
+            "--use_vla_token=false",
+            "--epochs=40",
+            "--held_out=0.34",
+        ]
+    )
     out = capsys.readouterr().out
     assert "confusion" in out and "latch_lock" in out
     # 6 chunks per episode (60 frames / K=10), 2 held-out episodes
     assert metrics["num_chunks"] == 12 and len(metrics["held_out_episodes"]) == 2
     assert metrics["accuracy"] > 0.8
     assert (tmp_path / "est" / "metrics.json").is_file()
-    again = stage_cli.main(["eval", f"--estimator_path={tmp_path / 'est'}", f"--dataset.root={tmp_path / 'ds'}"])
+    again = stage_cli.main(
+        ["eval", f"--estimator_path={tmp_path / 'est'}", f"--dataset.root={tmp_path / 'ds'}"]
+    )
     assert again["num_chunks"] == 36
 
 
 def test_torl_stage_requires_z_vla_unless_disabled(tmp_path):
     stage_dataset(tmp_path / "ds", episodes=2)
     with pytest.raises(ValueError, match="use_vla_token"):
-        stage_cli.main(["train", f"--dataset.root={tmp_path / 'ds'}", f"--output_dir={tmp_path / 'est'}", "--epochs=1"])
+        stage_cli.main(
+            ["train", f"--dataset.root={tmp_path / 'ds'}", f"--output_dir={tmp_path / 'est'}", "--epochs=1"]
+        )
 
 
 def test_torl_stage_train_on_feature_file_with_z_vla(tmp_path):
@@ -70,7 +82,14 @@ def test_torl_stage_train_on_feature_file_with_z_vla(tmp_path):
         },
         str(tmp_path / "f.safetensors"),
     )
-    metrics = stage_cli.main(["train", f"--features_path={tmp_path / 'f.safetensors'}", f"--output_dir={tmp_path / 'est'}", "--epochs=60"])
+    metrics = stage_cli.main(
+        [
+            "train",
+            f"--features_path={tmp_path / 'f.safetensors'}",
+            f"--output_dir={tmp_path / 'est'}",
+            "--epochs=60",
+        ]
+    )
     assert json.loads((tmp_path / "est" / "config.json").read_text())["dims"]["z_vla"] == 16
     assert metrics["accuracy"] > 0.8
 
@@ -96,16 +115,39 @@ def test_torl_online_toy_then_diagnose(tmp_path):
     assert (out / "learning_curve.png").stat().st_size > 0
     assert json.loads((out / "summary.json").read_text())["variant"] == "torl"
     ckpts = sorted((out / "checkpoints").iterdir())
-    report = diagnose_cli.main([f"--replay_path={out / 'replay'}", f"--checkpoint_path={ckpts[-1]}",
-                                f"--actor_checkpoints=[{ckpts[0]}, {ckpts[-1]}]", f"--episode_log={out}"])
+    report = diagnose_cli.main(
+        [
+            f"--replay_path={out / 'replay'}",
+            f"--checkpoint_path={ckpts[-1]}",
+            f"--actor_checkpoints=[{ckpts[0]}, {ckpts[-1]}]",
+            f"--episode_log={out}",
+        ]
+    )
     assert report["num_chunks"] == summary["online_chunks"] + summary["warmup_chunks"]
-    assert {row["critic_action"] for row in report["table7"]} == {f"{c}/{a}" for c in ("q_task", "q_ic") for a in ("data", "ref", "phi")}
+    assert {row["critic_action"] for row in report["table7"]} == {
+        f"{c}/{a}" for c in ("q_task", "q_ic") for a in ("data", "ref", "phi")
+    }
     assert report["table9"]["all"]["episodes"] > 0
-    online_rows = [r for r in csv.DictReader((out / "episodes.csv").read_text().splitlines()) if r["phase"] == "online"]
+    online_rows = [
+        r for r in csv.DictReader((out / "episodes.csv").read_text().splitlines()) if r["phase"] == "online"
+    ]
     assert report["table9_episodes"]["all"]["episodes"] == len(online_rows)
-    assert report["table9_episodes"]["all"]["success_rate"] == sum(r["success"] == "True" for r in online_rows) / len(online_rows)
-    scored = online_cli.main(["--env.type=toy_latch", "--env.z_vla_dim=8", f"--output_dir={out}", "--eval_only=true", "--eval_episodes=2"])
-    assert scored["learner_steps"] == summary["learner_steps"] and scored["online_chunks"] == summary["online_chunks"]
+    assert report["table9_episodes"]["all"]["success_rate"] == sum(
+        r["success"] == "True" for r in online_rows
+    ) / len(online_rows)
+    scored = online_cli.main(
+        [
+            "--env.type=toy_latch",
+            "--env.z_vla_dim=8",
+            f"--output_dir={out}",
+            "--eval_only=true",
+            "--eval_episodes=2",
+        ]
+    )
+    assert (
+        scored["learner_steps"] == summary["learner_steps"]
+        and scored["online_chunks"] == summary["online_chunks"]
+    )
     assert (out / "eval.json").is_file()
 
 
@@ -118,11 +160,14 @@ def test_torl_online_rejects_bad_variant(tmp_path, capsys):
     assert not (tmp_path / "run").exists()
 
 
-@pytest.mark.parametrize("flags, message", [
-    ([], "give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth"),
-    (["--env.routing=estimator"], "--env.routing=estimator needs --env.estimator_path"),
-    (["--env.routing=oracle"], "--env.routing='oracle' is not one of ['estimator', 'ground_truth']"),
-])
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        ([], "give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth"),
+        (["--env.routing=estimator"], "--env.routing=estimator needs --env.estimator_path"),
+        (["--env.routing=oracle"], "--env.routing='oracle' is not one of ['estimator', 'ground_truth']"),
+    ],
+)
 def test_torl_online_on_the_twin_asks_how_to_route_before_writing(tmp_path, capsys, flags, message):
     # No silent ground-truth routing: the deployed policy routes by the estimator, so the twin must be told which.
     with pytest.raises(SystemExit) as excinfo:

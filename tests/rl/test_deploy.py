@@ -17,12 +17,18 @@ from .conftest import sim_like_observation
 
 
 def refiner_checkpoint(path, z_vla):
-    cfg = RefinerConfig(dims=ContextDims(z_vla=z_vla), hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
+    cfg = RefinerConfig(
+        dims=ContextDims(z_vla=z_vla), hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16
+    )
     return Learner(cfg, LearnerConfig()).save_checkpoint(path)
 
 
 def lerobot_batch(obs):
-    batch = {"observation.state": torch.as_tensor(obs["agent_pos"])[None], "observation.wrench": torch.as_tensor(obs["wrench"])[None], "task": ["flip the latch"]}
+    batch = {
+        "observation.state": torch.as_tensor(obs["agent_pos"])[None],
+        "observation.wrench": torch.as_tensor(obs["wrench"])[None],
+        "task": ["flip the latch"],
+    }
     for cam, image in obs["pixels"].items():
         batch[f"observation.images.{cam}"] = torch.as_tensor(image).permute(2, 0, 1)[None].float() / 255.0
     return batch
@@ -32,12 +38,17 @@ def lerobot_batch(obs):
 def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_reference, tmp_path, route):
     from lerobot_torl.policies.torl.configuration_torl import TorlConfig
     from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
-    from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
     from lerobot_torl.rl.refiner.context import stack_queries
+    from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
 
     policy_dir, tok_dir, width = small_reference
     refiner = refiner_checkpoint(tmp_path / "refiner", width)
-    cfg = TorlConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), refiners={"latch_lock": str(refiner)}, fixed_route=route)
+    cfg = TorlConfig(
+        reference_path=str(policy_dir),
+        token_encoder_path=str(tok_dir),
+        refiners={"latch_lock": str(refiner)},
+        fixed_route=route,
+    )
     saved = save_torl_policy(tmp_path / "torl", cfg)
     policy = TorlPolicy.from_pretrained(saved)
     assert json.loads((saved / "config.json").read_text())["type"] == "torl"
@@ -45,7 +56,9 @@ def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_r
     rng = np.random.default_rng(0)
     queries = []
     original = policy.reference.query_lerobot
-    policy.reference.query_lerobot = lambda raw, history: queries.append(original(raw, history)) or queries[-1]
+    policy.reference.query_lerobot = lambda raw, history: (
+        queries.append(original(raw, history)) or queries[-1]
+    )
     actions = [policy.select_action(lerobot_batch(sim_like_observation(rng)))[0].numpy() for _ in range(12)]
     assert len(queries) == 2 and int(policy.queries) == 2  # steps 0 and 10
     first = queries[0].validated(ContextDims(z_vla=width))
@@ -74,11 +87,28 @@ def test_lerobot_eval_runs_the_torl_policy_on_the_twin(small_reference, tmp_path
 
     policy_dir, tok_dir, width = small_reference
     refiner = refiner_checkpoint(tmp_path / "refiner", width)
-    saved = save_torl_policy(tmp_path / "torl", TorlConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), refiners={"latch_lock": str(refiner)}, fixed_route="latch_lock"))
+    saved = save_torl_policy(
+        tmp_path / "torl",
+        TorlConfig(
+            reference_path=str(policy_dir),
+            token_encoder_path=str(tok_dir),
+            refiners={"latch_lock": str(refiner)},
+            fixed_route="latch_lock",
+        ),
+    )
     out = tmp_path / "eval"
-    cmd = [str(Path(sys.executable).parent / "lerobot-eval"), f"--policy.path={saved}", "--env.type=torl_latchbox", "--env.task=latch",
-           "--env.observation_height=48", "--env.observation_width=64", "--eval.n_episodes=1", "--eval.batch_size=1",
-           "--eval.use_async_envs=false", f"--output_dir={out}"]
+    cmd = [
+        str(Path(sys.executable).parent / "lerobot-eval"),
+        f"--policy.path={saved}",
+        "--env.type=torl_latchbox",
+        "--env.task=latch",
+        "--env.observation_height=48",
+        "--env.observation_width=64",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--eval.use_async_envs=false",
+        f"--output_dir={out}",
+    ]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-4000:]
     overall = json.loads((out / "eval_info.json").read_text())["overall"]
@@ -91,11 +121,21 @@ def test_latchbox_env_config_with_a_torl_reference(small_reference):
 
     policy_dir, tok_dir, width = small_reference
     with pytest.raises(ValueError, match="z_vla_dim=7"):
-        LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), z_vla_dim=7, routing="ground_truth").build("latch_lock")
+        LatchboxEnvConfig(
+            reference_path=str(policy_dir),
+            token_encoder_path=str(tok_dir),
+            z_vla_dim=7,
+            routing="ground_truth",
+        ).build("latch_lock")
     with pytest.raises(ValueError, match="token_encoder_path"):
         LatchboxEnvConfig(reference_path=str(policy_dir), routing="ground_truth").build("latch_lock")
-    env, reference, dims = LatchboxEnvConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), image_height=16, image_width=20,
-                                             routing="ground_truth").build("latch_lock")
+    env, reference, dims = LatchboxEnvConfig(
+        reference_path=str(policy_dir),
+        token_encoder_path=str(tok_dir),
+        image_height=16,
+        image_width=20,
+        routing="ground_truth",
+    ).build("latch_lock")
     assert dims.z_vla == width
     obs = env.reset(seed=0)
     reference.reset()
@@ -109,16 +149,31 @@ def test_latchbox_env_config_with_a_torl_reference(small_reference):
 def deployed_policy(small_reference, tmp_path, device="cpu"):
     """A ``torl`` policy with every part: reference + token encoder, estimator (z_vla stream on), one refiner."""
     from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
-    from lerobot_torl.rl.config import EstimatorConfig
     from lerobot_torl.policies.torl.configuration_torl import TorlConfig
     from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
+    from lerobot_torl.rl.config import EstimatorConfig
     from lerobot_torl.rl.stage.estimator import StageEstimator, save_estimator
 
     policy_dir, tok_dir, width = small_reference
-    estimator = save_estimator(StageEstimator(EstimatorConfig(stage_labels=tuple(DEFAULT_STAGE_LABELS), d_model=16, num_layers=1, num_heads=2,
-                                                              dims=ContextDims(z_vla=width))), tmp_path / "estimator")
-    cfg = TorlConfig(reference_path=str(policy_dir), token_encoder_path=str(tok_dir), estimator_path=str(estimator),
-                     refiners={"latch_lock": str(refiner_checkpoint(tmp_path / "refiner", width))}, device=device)
+    estimator = save_estimator(
+        StageEstimator(
+            EstimatorConfig(
+                stage_labels=tuple(DEFAULT_STAGE_LABELS),
+                d_model=16,
+                num_layers=1,
+                num_heads=2,
+                dims=ContextDims(z_vla=width),
+            )
+        ),
+        tmp_path / "estimator",
+    )
+    cfg = TorlConfig(
+        reference_path=str(policy_dir),
+        token_encoder_path=str(tok_dir),
+        estimator_path=str(estimator),
+        refiners={"latch_lock": str(refiner_checkpoint(tmp_path / "refiner", width))},
+        device=device,
+    )
     return TorlPolicy.from_pretrained(save_torl_policy(tmp_path / "torl", cfg))
 
 
@@ -141,6 +196,9 @@ def test_the_policy_runs_every_part_on_the_requested_cuda_device(small_reference
     assert all(t.device.type == "cuda" for m in policy.parts() for t in m.parameters())
     policy.reset()
     rng = np.random.default_rng(0)
-    batch = {k: v.cuda() if isinstance(v, torch.Tensor) else v for k, v in lerobot_batch(sim_like_observation(rng)).items()}
+    batch = {
+        k: v.cuda() if isinstance(v, torch.Tensor) else v
+        for k, v in lerobot_batch(sim_like_observation(rng)).items()
+    }
     action = policy.select_action(batch)
     assert action.shape == (1, 7) and action.device.type == "cuda" and int(policy.queries) == 1

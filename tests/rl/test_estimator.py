@@ -80,22 +80,43 @@ def test_torl_stage_builds_the_z_vla_stream_from_the_reference(small_reference, 
     from torl_testing import expected_image, expected_state, expected_wrench
 
     from lerobot_torl.data import schema
-    from lerobot_torl.rl.stage import cli as stage_cli
     from lerobot_torl.rl.reference import TorlReferenceSide
+    from lerobot_torl.rl.stage import cli as stage_cli
 
     policy_dir, tok_dir, width = small_reference
     out = tmp_path / "features.safetensors"
-    stage_cli.main(["features", f"--dataset.root={synthetic_dataset}", f"--policy.path={policy_dir}",
-                    f"--token_encoder_path={tok_dir}", f"--features_path={out}"])
+    stage_cli.main(
+        [
+            "features",
+            f"--dataset.root={synthetic_dataset}",
+            f"--policy.path={policy_dir}",
+            f"--token_encoder_path={tok_dir}",
+            f"--features_path={out}",
+        ]
+    )
     data = load_file(str(out))
     assert data["z_vla"].shape == (6, width)  # 2 episodes x 30 frames, a chunk every K = 10
     assert data["episode"].tolist() == [0, 0, 0, 1, 1, 1] and data["stage"].tolist() == [0, 0, 2] * 2
-    side = TorlReferenceSide(str(policy_dir), ContextDims(z_vla=width), "flip the latch and press it locked", str(tok_dir))
-    obs = {"agent_pos": expected_state(1, 20), "wrench": expected_wrench(1, 20), "wrench_history": data["wrench_history"][5],
-           "pixels": {cam: expected_image(i, 1, 20, (16, 20, 3)) for i, cam in enumerate(schema.CAMERAS)}}
+    side = TorlReferenceSide(
+        str(policy_dir), ContextDims(z_vla=width), "flip the latch and press it locked", str(tok_dir)
+    )
+    obs = {
+        "agent_pos": expected_state(1, 20),
+        "wrench": expected_wrench(1, 20),
+        "wrench_history": data["wrench_history"][5],
+        "pixels": {cam: expected_image(i, 1, 20, (16, 20, 3)) for i, cam in enumerate(schema.CAMERAS)},
+    }
     np.testing.assert_allclose(data["z_vla"][5], side.query(obs).z_vla, rtol=1e-4, atol=1e-5)
     assert not np.allclose(data["z_vla"][5], data["z_vla"][4])  # the token follows the frame
     # the estimator trains with the stream on, at the width the deployed policy checks against its refiners
-    stage_cli.main(["train", f"--features_path={out}", f"--output_dir={tmp_path / 'est'}", "--epochs=1", "--held_out=0.5"])
+    stage_cli.main(
+        [
+            "train",
+            f"--features_path={out}",
+            f"--output_dir={tmp_path / 'est'}",
+            "--epochs=1",
+            "--held_out=0.5",
+        ]
+    )
     cfg = json.loads((tmp_path / "est" / "config.json").read_text())
     assert cfg["use_vla_token"] and cfg["dims"]["z_vla"] == width

@@ -6,7 +6,11 @@ LABELS = ("base", "cup_insert", "latch_lock", "egg_grasp", "egg_place", "transpo
 
 
 def gate():
-    return RouteGate(default_route_map(LABELS, ("cup_insert", "latch_lock", "egg_grasp", "egg_place")), threshold=0.9, consecutive=2)
+    return RouteGate(
+        default_route_map(LABELS, ("cup_insert", "latch_lock", "egg_grasp", "egg_place")),
+        threshold=0.9,
+        consecutive=2,
+    )
 
 
 def run(g, seq):
@@ -15,7 +19,11 @@ def run(g, seq):
 
 def test_route_needs_two_consecutive_confident_chunks():
     g = gate()
-    assert run(g, [("latch_lock", 0.95), ("latch_lock", 0.97), ("latch_lock", 0.99)]) == ["base", "latch_lock", "latch_lock"]
+    assert run(g, [("latch_lock", 0.95), ("latch_lock", 0.97), ("latch_lock", 0.99)]) == [
+        "base",
+        "latch_lock",
+        "latch_lock",
+    ]
 
 
 def test_confidence_must_exceed_threshold_strictly():
@@ -25,13 +33,31 @@ def test_confidence_must_exceed_threshold_strictly():
 
 def test_isolated_noise_keeps_previous_stable_route():
     g = gate()
-    seq = [("latch_lock", 0.95), ("latch_lock", 0.95), ("egg_grasp", 0.99), ("latch_lock", 0.95), ("latch_lock", 0.2), ("egg_grasp", 0.95), ("egg_grasp", 0.96)]
-    assert run(g, seq) == ["base", "latch_lock", "latch_lock", "latch_lock", "latch_lock", "latch_lock", "egg_grasp"]
+    seq = [
+        ("latch_lock", 0.95),
+        ("latch_lock", 0.95),
+        ("egg_grasp", 0.99),
+        ("latch_lock", 0.95),
+        ("latch_lock", 0.2),
+        ("egg_grasp", 0.95),
+        ("egg_grasp", 0.96),
+    ]
+    assert run(g, seq) == [
+        "base",
+        "latch_lock",
+        "latch_lock",
+        "latch_lock",
+        "latch_lock",
+        "latch_lock",
+        "egg_grasp",
+    ]
 
 
 def test_low_confidence_breaks_the_streak():
     g = gate()
-    assert run(g, [("cup_insert", 0.95), ("cup_insert", 0.5), ("cup_insert", 0.95), ("cup_insert", 0.95)]) == ["base", "base", "base", "cup_insert"]
+    assert run(
+        g, [("cup_insert", 0.95), ("cup_insert", 0.5), ("cup_insert", 0.95), ("cup_insert", 0.95)]
+    ) == ["base", "base", "base", "cup_insert"]
 
 
 def test_labels_outside_contact_windows_map_to_base_and_return_to_base():
@@ -52,9 +78,25 @@ def test_reset_and_unknown_label():
 
 def test_confidence_that_stays_low_falls_back_to_base():
     g = gate()
-    seq = [("latch_lock", 0.95), ("latch_lock", 0.95),  # accepted
-           ("latch_lock", 0.5),  # one unsure chunk: the refiner keeps the route
-           ("latch_lock", 0.95),  # a confident one resets the count of unsure chunks
-           ("latch_lock", 0.9), ("egg_grasp", 0.3),  # two unsure in a row (0.9 is not above it): base
-           ("latch_lock", 0.2), ("latch_lock", 0.95), ("latch_lock", 0.96)]  # re-acceptance needs two confident again
-    assert run(g, seq) == ["base", "latch_lock", "latch_lock", "latch_lock", "latch_lock", "base", "base", "base", "latch_lock"]
+    seq = [
+        ("latch_lock", 0.95),
+        ("latch_lock", 0.95),  # accepted
+        ("latch_lock", 0.5),  # one unsure chunk: the refiner keeps the route
+        ("latch_lock", 0.95),  # a confident one resets the count of unsure chunks
+        ("latch_lock", 0.9),
+        ("egg_grasp", 0.3),  # two unsure in a row (0.9 is not above it): base
+        ("latch_lock", 0.2),
+        ("latch_lock", 0.95),
+        ("latch_lock", 0.96),
+    ]  # re-acceptance needs two confident again
+    assert run(g, seq) == [
+        "base",
+        "latch_lock",
+        "latch_lock",
+        "latch_lock",
+        "latch_lock",
+        "base",
+        "base",
+        "base",
+        "latch_lock",
+    ]

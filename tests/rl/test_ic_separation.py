@@ -37,8 +37,14 @@ def test_q_ic_separates_boundary_from_clean_while_q_task_does_not(tmp_path):
     from lerobot_torl.eval.diagnose_cli import main
 
     ckpt = tmp_path / "ckpt"
-    report = main([f"--replay_path={tmp_path / 'replay'}", f"--checkpoint_path={ckpt}", f"--actor_checkpoints=[{ckpt}, {ckpt}]",
-                   f"--output_path={tmp_path / 'report.json'}"])
+    report = main(
+        [
+            f"--replay_path={tmp_path / 'replay'}",
+            f"--checkpoint_path={ckpt}",
+            f"--actor_checkpoints=[{ckpt}, {ckpt}]",
+            f"--output_path={tmp_path / 'report.json'}",
+        ]
+    )
     assert abs(report["table7"][1]["auc"] - table[report["table7"][1]["critic_action"]]["auc"]) < 1e-6
     assert report["table6"]["distribution"]["boundary_contexts"] == len(boundary)
     assert (tmp_path / "report.json").is_file()

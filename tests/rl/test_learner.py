@@ -64,18 +64,29 @@ def test_target_critic_follows_by_ema_after_each_critic_update(rng):
     replay = filled_replay(rng)
     target_before = [p.detach().clone() for p in learner.critics_target.parameters()]
     learner.step(replay.sample(16, rng))
-    for old, new_target, online in zip(target_before, learner.critics_target.parameters(), learner.critics.parameters()):
+    for old, new_target, online in zip(
+        target_before, learner.critics_target.parameters(), learner.critics.parameters()
+    ):
         torch.testing.assert_close(new_target, 0.9 * old + 0.1 * online.detach())
 
 
 @pytest.mark.parametrize(
     "variant, has_ic, has_wrench",
-    [("torl", True, True), ("rlt", False, False), ("no_wrench_context", True, False), ("no_ic_critic", False, True)],
+    [
+        ("torl", True, True),
+        ("rlt", False, False),
+        ("no_wrench_context", True, False),
+        ("no_ic_critic", False, True),
+    ],
 )
 def test_variants_switch_context_groups_and_critics(rng, learner_cfg, variant, has_ic, has_wrench):
     cfg = small_refiner(variant)
     groups = context_group_dims(cfg)
-    assert ("w_ref" in groups) == has_wrench and ("wrench_history" in groups) == has_wrench and ("wrench" in groups) == has_wrench
+    assert (
+        ("w_ref" in groups) == has_wrench
+        and ("wrench_history" in groups) == has_wrench
+        and ("wrench" in groups) == has_wrench
+    )
     assert {"z_vla", "proprio", "a_ref"} <= set(groups)
     critics = Critics(cfg)
     assert ("q_ic" in critics.heads_names) == has_ic
@@ -149,7 +160,9 @@ def test_bf16_matmul_learner_tracks_the_float32_one(rng):
         learner.normalizer.fit(fit)
         batch_rng = np.random.default_rng(3)
         runs.append([learner.step(replay.sample(16, batch_rng)) for _ in range(2)])
-        assert all(p.dtype == torch.float32 for p in [*learner.critics.parameters(), *learner.actor.parameters()])
+        assert all(
+            p.dtype == torch.float32 for p in [*learner.critics.parameters(), *learner.actor.parameters()]
+        )
     for fp32, bf16 in zip(*runs):
         assert fp32.keys() == bf16.keys()
         for key in ("q_task", "q_ic", "bc_term"):

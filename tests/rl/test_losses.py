@@ -51,10 +51,14 @@ def test_q_ic_targets_order_success_clean_boundary_failure():
     valid = np.ones((5, k), bool)
     valid[0, 5:] = valid[4, 7:] = False
     episodes = [slice(0, 1), slice(1, 2), slice(2, 4), slice(4, 5)]
-    parts = [label_chunks(human[e], reward[e], terminated[e], valid[e], gamma=gamma, rho_int=0.5) for e in episodes]
+    parts = [
+        label_chunks(human[e], reward[e], terminated[e], valid[e], gamma=gamma, rho_int=0.5) for e in episodes
+    ]
     cat = lambda name: torch.as_tensor(np.concatenate([getattr(lab, name) for lab in parts]))  # noqa: E731
     next_q = torch.tensor([7.0, -c_int, 5.0, 5.0, 7.0])  # success/failure are done: their 7.0 must not count
-    y = losses.q_ic_target(cat("reward"), cat("discount"), cat("done"), next_q, cat("boundary"), cat("failure"), c_int)
+    y = losses.q_ic_target(
+        cat("reward"), cat("discount"), cat("done"), next_q, cat("boundary"), cat("failure"), c_int
+    )
     success, clean, boundary, failure = y[0].item(), y[1].item(), y[2].item(), y[4].item()
     assert success == pytest.approx(0.99**4) and clean == pytest.approx(-(0.99**10))
     assert boundary == -c_int and failure == -c_int
@@ -117,7 +121,9 @@ def test_actor_loss_terms_hand_computed():
     valid = torch.ones(2, 1, dtype=torch.bool)
     q_ic_actor = torch.tensor([[0.0, 1.0], [0.0, 1.0]])
     q_ic_ref = torch.tensor([[0.5, 0.0], [0.5, 0.0]])  # hinge [0.5, 0] -> mean 0.25
-    loss, stats = losses.actor_loss(q_task, a_phi, a_bar, valid, beta=2.0, lambda_ic=4.0, q_ic_actor=q_ic_actor, q_ic_ref=q_ic_ref)
+    loss, stats = losses.actor_loss(
+        q_task, a_phi, a_bar, valid, beta=2.0, lambda_ic=4.0, q_ic_actor=q_ic_actor, q_ic_ref=q_ic_ref
+    )
     assert stats["q_task_term"].item() == pytest.approx(0.5)
     assert stats["ic_hinge"].item() == pytest.approx(0.25)
     assert stats["bc_term"].item() == pytest.approx(1.0)

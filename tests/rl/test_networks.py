@@ -8,7 +8,9 @@ from lerobot_torl.rl.refiner.networks import Critics
 from .conftest import small_refiner
 
 
-def per_member_q(critics: Critics, features: torch.Tensor, chunk_n: torch.Tensor, member: int) -> torch.Tensor:
+def per_member_q(
+    critics: Critics, features: torch.Tensor, chunk_n: torch.Tensor, member: int
+) -> torch.Tensor:
     """One member as a plain MLP: Linear -> LayerNorm(affine) -> SiLU per hidden layer, then Linear."""
     x = torch.cat([features, chunk_n.flatten(1)], dim=-1)
     for layer, norm in zip(critics.layers, critics.norms):

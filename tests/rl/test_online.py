@@ -8,8 +8,8 @@ import pytest
 
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig, ScheduleConfig
 from lerobot_torl.rl.online.runner import OnlineRunner
-from lerobot_torl.rl.refiner.replay import ChunkReplay
 from lerobot_torl.rl.online.toy import ToyLatchEnv, ToyReference
+from lerobot_torl.rl.refiner.replay import ChunkReplay
 
 DIMS = ContextDims(z_vla=8)
 
@@ -17,10 +17,14 @@ DIMS = ContextDims(z_vla=8)
 def make_runner(out, schedule, **kw):
     env = ToyLatchEnv(DIMS, seed=0)
     refiner = RefinerConfig(dims=DIMS, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
-    return OnlineRunner(env, ToyReference(env), refiner, LearnerConfig(batch_size=32), schedule, out, progress=False, **kw)
+    return OnlineRunner(
+        env, ToyReference(env), refiner, LearnerConfig(batch_size=32), schedule, out, progress=False, **kw
+    )
 
 
-SCHEDULE = ScheduleConfig(warmup_chunks=20, warmup_updates=30, snapshot_every=10, checkpoint_every=40, total_chunks=24)
+SCHEDULE = ScheduleConfig(
+    warmup_chunks=20, warmup_updates=30, snapshot_every=10, checkpoint_every=40, total_chunks=24
+)
 
 
 def test_schedule_counts_snapshots_and_checkpoints(tmp_path):
@@ -45,7 +49,9 @@ def test_schedule_counts_snapshots_and_checkpoints(tmp_path):
     assert {r["phase"] for r in rows} == {"warmup", "online"}
     for r in rows:  # the toy fails only by an unsafe press; a success or a timeout names no failure
         assert r["failure"] in ("", "unsafe_press") and (r["success"] == "False" or r["failure"] == "")
-    assert sum(int(r["chunks"]) for r in rows) == len(runner.replay)  # the toy has no window: every chunk is stored
+    assert sum(int(r["chunks"]) for r in rows) == len(
+        runner.replay
+    )  # the toy has no window: every chunk is stored
     assert len(ChunkReplay.load(tmp_path / "run" / "replay")) == len(runner.replay)
     result = runner.evaluate(3, use_actor=True)
     assert result["trials"] == 3 and len(runner.replay) == online + warm  # evaluation stores nothing
@@ -66,8 +72,10 @@ def test_resume_continues_from_checkpoint_and_replay(tmp_path, capsys):
     assert second.learner.step_count == steps and len(second.replay) == chunks
     # What was resumed is on stdout (LeRobot silences INFO logging), even with the progress bars off.
     resumed = capsys.readouterr().out
-    assert f"learner step {steps}, {chunks} chunks in replay ({first.warmup_chunks()} warmup, {first.online_chunks()} online), " \
-           f"{len(old_rows)} episodes logged" in resumed, resumed
+    assert (
+        f"learner step {steps}, {chunks} chunks in replay ({first.warmup_chunks()} warmup, {first.online_chunks()} online), "
+        f"{len(old_rows)} episodes logged" in resumed
+    ), resumed
     assert str(first.last_checkpoint()) in resumed
     second.train()  # warmup is not repeated
     with log.open() as fh:
@@ -110,7 +118,10 @@ def test_slow_learner_never_stalls_collection(tmp_path):
     runner.env.execute = execute
     runner.train()
     # the whole online budget was collected while the learner was stuck after its first online update
-    assert learner_steps_when_collection_done and learner_steps_when_collection_done[0] <= SCHEDULE.warmup_updates + 1
+    assert (
+        learner_steps_when_collection_done
+        and learner_steps_when_collection_done[0] <= SCHEDULE.warmup_updates + 1
+    )
     assert runner.learner.step_count == 30 + 5 * runner.online_chunks()
 
 
@@ -149,7 +160,9 @@ class WindowedEnv:
         self.t += 1
         self.given.append(np.asarray(chunk, np.float32))
         human = np.full(k, float(self.human[t] and allow_intervention))
-        return {"t": self.t}, ChunkOutcome(np.asarray(chunk, np.float32), human, np.zeros(k), False, self.t >= len(self.window), False)
+        return {"t": self.t}, ChunkOutcome(
+            np.asarray(chunk, np.float32), human, np.zeros(k), False, self.t >= len(self.window), False
+        )
 
     def close(self):
         pass
@@ -165,8 +178,14 @@ class CountingReference:
         from lerobot_torl.rl.refiner.context import ReferenceQuery
 
         t, d = float(obs["t"]), DIMS
-        return ReferenceQuery(np.zeros(d.z_vla), np.full(d.proprio, t), np.full((d.chunk, d.action), t),
-                              np.zeros((d.chunk, d.wrench)), np.zeros(d.wrench), np.zeros((d.history, d.wrench)))
+        return ReferenceQuery(
+            np.zeros(d.z_vla),
+            np.full(d.proprio, t),
+            np.full((d.chunk, d.action), t),
+            np.zeros((d.chunk, d.wrench)),
+            np.zeros(d.wrench),
+            np.zeros((d.history, d.wrench)),
+        )
 
 
 @pytest.mark.parametrize("phase", ["warmup", "online"])
@@ -175,10 +194,22 @@ def test_only_chunks_inside_the_window_are_stored_and_a_window_exit_ends_a_segme
     human = [False, False, False, False, True, False]  # the human holds the re-entered window's only chunk
     env = WindowedEnv(window, human)
     refiner = RefinerConfig(dims=DIMS, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
-    runner = OnlineRunner(env, CountingReference(), refiner, LearnerConfig(batch_size=8), SCHEDULE, tmp_path / "run", progress=False)
+    runner = OnlineRunner(
+        env,
+        CountingReference(),
+        refiner,
+        LearnerConfig(batch_size=8),
+        SCHEDULE,
+        tmp_path / "run",
+        progress=False,
+    )
     stats = runner.run_episode(phase, use_actor=phase == "online")
     rows = runner.replay.rows(np.arange(len(runner.replay)))
-    assert stats.chunks == 6 and rows["proprio"][:, 0].tolist() == [1.0, 2.0, 4.0]  # the in-window chunks only
+    assert stats.chunks == 6 and rows["proprio"][:, 0].tolist() == [
+        1.0,
+        2.0,
+        4.0,
+    ]  # the in-window chunks only
     for t in (0, 3, 5):  # outside the window the reference chunk was executed
         np.testing.assert_array_equal(env.given[t], np.full((DIMS.chunk, DIMS.action), float(t)))
     assert rows["segment_end"].tolist() == [0, 1, 1]

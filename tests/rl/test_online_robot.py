@@ -27,8 +27,18 @@ from lerobot_torl.data.schema import WRENCH_NAMES  # noqa: E402
 #   14-23 (human at polls 16-19 = steps 2-5), 24-30 (success at poll 30 = step 6);
 # episode 1 (online): reset = polls 34-36; chunk 1 = polls 37-46 (all human); chunk 2 = polls 47-50
 #   (handback at 47, failure at 50 = step 3).
-OPERATOR = {1: "space", 3: "space", 16: "space", 20: "space", 30: "s",
-            34: "space", 36: "space", 37: "space", 47: "space", 50: "f"}
+OPERATOR = {
+    1: "space",
+    3: "space",
+    16: "space",
+    20: "space",
+    30: "s",
+    34: "space",
+    36: "space",
+    37: "space",
+    47: "space",
+    50: "f",
+}
 
 
 @pytest.fixture
@@ -37,10 +47,12 @@ def rig():
         yield devices
 
 
-def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, small_reference, tmp_path, monkeypatch):
+def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(
+    rig, small_reference, tmp_path, monkeypatch
+):
     from lerobot_torl.rl.online import cli as online_cli
-    from lerobot_torl.rl.refiner.replay import ChunkReplay
     from lerobot_torl.rl.online.robot_env import PiperPikaChunkEnv
+    from lerobot_torl.rl.refiner.replay import ChunkReplay
     from lerobot_torl.robots.teleop.intervention import InterventionTeleopCore
 
     arm, leader, pika = rig
@@ -84,19 +96,36 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, 
     monkeypatch.setattr(PiperPikaChunkEnv, "reset", recording_reset)
 
     out = tmp_path / "run"
-    cams = ", ".join(f"{c}: {{type: fake_camera, width: 32, height: 24, fps: 30}}" for c in ("global", "fisheye", "wrist"))
-    summary = online_cli.main([
-        "--robot.type=piper_pika", f"--robot.can_name={arm.channel}", "--robot.can_interface=virtual",
-        f"--robot.gripper_port={pika.port}", f"--robot.cameras={{{cams}}}",
-        "--robot.tactile={left: {type: fake, fz: 0.5, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}",
-        "--robot.feedback_timeout_s=0.5", "--robot.rest_timeout_s=2",
-        "--teleop.type=piper_pika_teleop", f"--teleop.leader_can_name={leader.channel}",
-        "--teleop.leader_can_interface=virtual", "--teleop.takeover_input=none",
-        f"--reference_path={policy_dir}", f"--token_encoder_path={tok_dir}", "--task=flip the latch",
-        "--stage=latch_lock", "--refiner_config=configs/refiners/latch_lock_small_cpu.yaml",
-        "--schedule.warmup_chunks=3", "--schedule.warmup_updates=3", "--schedule.total_chunks=2",
-        "--learner.batch_size=8", "--torch_threads=1", f"--output_dir={out}",
-    ])
+    cams = ", ".join(
+        f"{c}: {{type: fake_camera, width: 32, height: 24, fps: 30}}" for c in ("global", "fisheye", "wrist")
+    )
+    summary = online_cli.main(
+        [
+            "--robot.type=piper_pika",
+            f"--robot.can_name={arm.channel}",
+            "--robot.can_interface=virtual",
+            f"--robot.gripper_port={pika.port}",
+            f"--robot.cameras={{{cams}}}",
+            "--robot.tactile={left: {type: fake, fz: 0.5, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}",
+            "--robot.feedback_timeout_s=0.5",
+            "--robot.rest_timeout_s=2",
+            "--teleop.type=piper_pika_teleop",
+            f"--teleop.leader_can_name={leader.channel}",
+            "--teleop.leader_can_interface=virtual",
+            "--teleop.takeover_input=none",
+            f"--reference_path={policy_dir}",
+            f"--token_encoder_path={tok_dir}",
+            "--task=flip the latch",
+            "--stage=latch_lock",
+            "--refiner_config=configs/refiners/latch_lock_small_cpu.yaml",
+            "--schedule.warmup_chunks=3",
+            "--schedule.warmup_updates=3",
+            "--schedule.total_chunks=2",
+            "--learner.batch_size=8",
+            "--torch_threads=1",
+            f"--output_dir={out}",
+        ]
+    )
     assert polls["n"] == 50, "the scripted operator's plan ran out of step with the env's polling"
 
     # learner: 3 warmup updates + UTD 5 x 2 online chunks; no autonomous scoring on a robot by default
@@ -108,7 +137,9 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, 
 
     rows = list(csv.DictReader((out / "episodes.csv").read_text().splitlines()))
     assert [(r["phase"], r["success"], r["steps"], r["human_steps"], r["interventions"]) for r in rows] == [
-        ("warmup", "True", "27", "4", "1"), ("online", "False", "14", "10", "1")]
+        ("warmup", "True", "27", "4", "1"),
+        ("online", "False", "14", "10", "1"),
+    ]
 
     replay = ChunkReplay.load(out / "replay")
     episodes = replay.episodes()
@@ -118,7 +149,9 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, 
     for ep, plan in human_plan.items():
         data = replay.rows(episodes[ep])
         assert len(episodes[ep]) == len(plan)
-        assert data["actor_version"].tolist() == ([-1] * 3 if ep == 0 else [3, 3])  # reference, then the actor snapshot
+        assert data["actor_version"].tolist() == (
+            [-1] * 3 if ep == 0 else [3, 3]
+        )  # reference, then the actor snapshot
         t = 0
         for c, human in enumerate(plan):
             n = len(human)
@@ -137,12 +170,16 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(rig, 
             # exactly the wrench the pads gave at those steps (the episode's first sample before 2 s)
             seen = observed[ep]
             steps = np.maximum(0, t - 36 + 4 * np.arange(10))
-            np.testing.assert_allclose(data["wrench_history"][c], np.stack([seen[s] for s in steps]), atol=1e-5)
+            np.testing.assert_allclose(
+                data["wrench_history"][c], np.stack([seen[s] for s in steps]), atol=1e-5
+            )
             np.testing.assert_allclose(data["wrench"][c], seen[t], atol=1e-5)
             t += n
             if c + 1 < len(plan):  # the next context is the next query's (taken after this chunk)
                 steps = np.maximum(0, t - 36 + 4 * np.arange(10))
-                np.testing.assert_allclose(data["next_wrench_history"][c], np.stack([seen[s] for s in steps]), atol=1e-5)
+                np.testing.assert_allclose(
+                    data["next_wrench_history"][c], np.stack([seen[s] for s in steps]), atol=1e-5
+                )
         assert len(seen) == t + 1  # reset observation + one per control step
     # the pads really produced changing values (left fz grows every step), so the spacing was tested
     hist = replay.rows(episodes[0])["wrench_history"][2][:, WRENCH_NAMES.index("left.fz")]
@@ -157,9 +194,15 @@ def test_torl_online_needs_env_or_robot_and_teleop(tmp_path, capsys):
     # A bad flag combination is one "torl-online: error: ..." line on stderr and exit 2 (config_errors.parse_or_exit),
     # before the output directory exists.
     out = tmp_path / "run"
-    for argv, message in (([], "--env.type"), (["--env.type=toy_latch", "--robot.type=piper_pika", "--teleop.type=piper_pika_teleop"], "not both"),
-                          (["--robot.type=piper_pika"], "--teleop.type"),
-                          (["--robot.type=piper_pika", "--teleop.type=piper_pika_teleop", "--wait_for_learner=true"], "sim only")):
+    for argv, message in (
+        ([], "--env.type"),
+        (["--env.type=toy_latch", "--robot.type=piper_pika", "--teleop.type=piper_pika_teleop"], "not both"),
+        (["--robot.type=piper_pika"], "--teleop.type"),
+        (
+            ["--robot.type=piper_pika", "--teleop.type=piper_pika_teleop", "--wait_for_learner=true"],
+            "sim only",
+        ),
+    ):
         with pytest.raises(SystemExit) as excinfo:
             online_cli.main([*argv, f"--output_dir={out}"])
         assert excinfo.value.code == 2, argv
@@ -172,8 +215,8 @@ def test_torl_online_needs_env_or_robot_and_teleop(tmp_path, capsys):
 def test_estimator_routed_reference_marks_the_window_from_the_gate():
     from types import SimpleNamespace
 
-    from lerobot_torl.rl.stage.gate import RouteGate, default_route_map
     from lerobot_torl.rl.online.robot import EstimatorRoutedReference
+    from lerobot_torl.rl.stage.gate import RouteGate, default_route_map
 
     from .conftest import random_query
 

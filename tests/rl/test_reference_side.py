@@ -34,4 +34,6 @@ def test_reference_side_gives_a_full_query_from_one_reference_call(small_referen
     np.testing.assert_allclose(query.z_vla, result.z_vla[0].numpy(), rtol=1e-6)
     np.testing.assert_array_equal(query.wrench_history, obs["wrench_history"])
     scale = side.policy.wrench_scale.reshape(-1).numpy()
-    np.testing.assert_allclose(batch[WRENCH_HISTORY][0].numpy(), (obs["wrench_history"] - obs["wrench"]) / scale, rtol=1e-5)
+    np.testing.assert_allclose(
+        batch[WRENCH_HISTORY][0].numpy(), (obs["wrench_history"] - obs["wrench"]) / scale, rtol=1e-5
+    )

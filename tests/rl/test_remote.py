@@ -17,13 +17,32 @@ def free_port() -> int:
 
 def test_learner_and_actor_processes_over_loopback(tmp_path):
     port = free_port()
-    common = ["--env.type=toy_latch", "--env.z_vla_dim=8", "--learner.batch_size=32", "--schedule.warmup_chunks=20",
-              "--schedule.warmup_updates=20", "--schedule.total_chunks=12", "--schedule.snapshot_every=10",
-              "--schedule.checkpoint_every=1000", "--torch_threads=1", f"--learner_port={port}"]
+    common = [
+        "--env.type=toy_latch",
+        "--env.z_vla_dim=8",
+        "--learner.batch_size=32",
+        "--schedule.warmup_chunks=20",
+        "--schedule.warmup_updates=20",
+        "--schedule.total_chunks=12",
+        "--schedule.snapshot_every=10",
+        "--schedule.checkpoint_every=1000",
+        "--torch_threads=1",
+        f"--learner_port={port}",
+    ]
     cmd = [sys.executable, "-m", "lerobot_torl.rl.online.cli"]
-    learner = subprocess.Popen(cmd + common + ["--mode=learner", f"--output_dir={tmp_path / 'learner'}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    learner = subprocess.Popen(
+        cmd + common + ["--mode=learner", f"--output_dir={tmp_path / 'learner'}"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
-        actor = subprocess.run(cmd + common + ["--mode=actor", f"--output_dir={tmp_path / 'actor'}"], capture_output=True, text=True, timeout=240)
+        actor = subprocess.run(
+            cmd + common + ["--mode=actor", f"--output_dir={tmp_path / 'actor'}"],
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
         assert actor.returncode == 0, actor.stderr[-3000:]
         out, err = learner.communicate(timeout=240)
     finally:

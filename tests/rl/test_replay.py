@@ -38,7 +38,22 @@ def test_entries_hold_every_field_and_labels_follow_next_chunk(rng):
     replay.add(record(rng, 0, last=True, reward_at=3, n=4))
     assert replay.num_sampleable == 3
     rows = replay.rows(np.array([0]))
-    for name in ("z_vla", "proprio", "wrench", "wrench_history", "a_ref", "w_ref", "a_data", "a_policy", "step_is_human", "step_reward", "step_terminated", "next_z_vla", "next_a_ref", "next_wrench_history"):
+    for name in (
+        "z_vla",
+        "proprio",
+        "wrench",
+        "wrench_history",
+        "a_ref",
+        "w_ref",
+        "a_data",
+        "a_policy",
+        "step_is_human",
+        "step_reward",
+        "step_terminated",
+        "next_z_vla",
+        "next_a_ref",
+        "next_wrench_history",
+    ):
         assert name in rows
     np.testing.assert_allclose(rows["a_ref"][0], rec0.context.a_ref, rtol=1e-6)
     np.testing.assert_allclose(rows["next_proprio"][0], rec0.next_context.proprio, rtol=1e-6)

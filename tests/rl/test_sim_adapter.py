@@ -3,7 +3,6 @@
 import numpy as np
 
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
-
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig, ScheduleConfig
 from lerobot_torl.rl.online.runner import OnlineRunner
 from lerobot_torl.rl.online.sim import LatchboxChunkEnv, ScriptedChunkReference
@@ -33,8 +32,19 @@ def test_online_runner_on_the_sim_twin_stores_from_the_contact_window(tmp_path):
     env = LatchboxChunkEnv(dims=DIMS, seed=0)
     reference = ScriptedChunkReference("latch", DIMS, seed=0)
     refiner = RefinerConfig(dims=DIMS, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
-    schedule = ScheduleConfig(warmup_chunks=10, warmup_updates=10, snapshot_every=5, checkpoint_every=50, total_chunks=5)
-    runner = OnlineRunner(env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False, wait_for_learner=True)
+    schedule = ScheduleConfig(
+        warmup_chunks=10, warmup_updates=10, snapshot_every=5, checkpoint_every=50, total_chunks=5
+    )
+    runner = OnlineRunner(
+        env,
+        reference,
+        refiner,
+        LearnerConfig(batch_size=16),
+        schedule,
+        tmp_path / "run",
+        progress=False,
+        wait_for_learner=True,
+    )
     runner.train()
     assert runner.online_chunks() >= 5 and runner.learner.step_count == 10 + 5 * runner.online_chunks()
     stored = sum(len(rows) for rows in runner.replay.episodes().values())
@@ -42,7 +52,9 @@ def test_online_runner_on_the_sim_twin_stores_from_the_contact_window(tmp_path):
     assert stored < executed  # the approach before the latch window is executed but not stored
     for rows in runner.replay.episodes().values():
         first = runner.replay.rows(rows[:1])
-        assert first["stage"][0] == DEFAULT_STAGE_LABELS.index("latch_lock")  # storing starts inside the window
+        assert first["stage"][0] == DEFAULT_STAGE_LABELS.index(
+            "latch_lock"
+        )  # storing starts inside the window
     env.close()
 
 
@@ -59,13 +71,33 @@ def test_a_resumed_run_draws_new_training_scenes_and_scored_trials_keep_their_se
 
     reference = ScriptedChunkReference("latch", DIMS, seed=0)
     refiner = RefinerConfig(dims=DIMS, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
-    schedule = ScheduleConfig(warmup_chunks=10, warmup_updates=4, snapshot_every=5, checkpoint_every=50, total_chunks=3)
-    first = OnlineRunner(env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False, wait_for_learner=True)
+    schedule = ScheduleConfig(
+        warmup_chunks=10, warmup_updates=4, snapshot_every=5, checkpoint_every=50, total_chunks=3
+    )
+    first = OnlineRunner(
+        env,
+        reference,
+        refiner,
+        LearnerConfig(batch_size=16),
+        schedule,
+        tmp_path / "run",
+        progress=False,
+        wait_for_learner=True,
+    )
     first.train()
     trained = sum(s.phase in ("warmup", "online") for s in first.stats)
     assert trained >= 2
     env.training_episodes = 0  # what a fresh process would start from
-    resumed = OnlineRunner(env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False, resume=True)
+    resumed = OnlineRunner(
+        env,
+        reference,
+        refiner,
+        LearnerConfig(batch_size=16),
+        schedule,
+        tmp_path / "run",
+        progress=False,
+        resume=True,
+    )
     assert env.training_episodes == trained
 
     import torch
@@ -85,7 +117,14 @@ def saved_estimator(path, z_vla=16):
     from lerobot_torl.rl.config import EstimatorConfig
     from lerobot_torl.rl.stage.estimator import StageEstimator, save_estimator
 
-    cfg = EstimatorConfig(stage_labels=tuple(DEFAULT_STAGE_LABELS), d_model=16, num_layers=1, num_heads=2, use_vla_token=False, dims=ContextDims(z_vla=z_vla))
+    cfg = EstimatorConfig(
+        stage_labels=tuple(DEFAULT_STAGE_LABELS),
+        d_model=16,
+        num_layers=1,
+        num_heads=2,
+        use_vla_token=False,
+        dims=ContextDims(z_vla=z_vla),
+    )
     return save_estimator(StageEstimator(cfg), path)
 
 
@@ -114,8 +153,12 @@ def test_torl_online_on_the_twin_routes_by_the_estimator_and_gate(tmp_path):
     # confident latch_lock from the first query (accepted at the second), unsure from the 7th on
     scripted_predictions(reference.router, [("latch_lock", 0.95)] * 6 + [("latch_lock", 0.3)] * 100)
     refiner = RefinerConfig(dims=dims, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
-    schedule = ScheduleConfig(warmup_chunks=10, warmup_updates=4, snapshot_every=5, checkpoint_every=50, total_chunks=3)
-    runner = OnlineRunner(env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False)
+    schedule = ScheduleConfig(
+        warmup_chunks=10, warmup_updates=4, snapshot_every=5, checkpoint_every=50, total_chunks=3
+    )
+    runner = OnlineRunner(
+        env, reference, refiner, LearnerConfig(batch_size=16), schedule, tmp_path / "run", progress=False
+    )
     stats = runner.run_episode("warmup", use_actor=False, allow_intervention=False)
     assert stats.chunks > 8
     rows = runner.replay.rows(np.arange(len(runner.replay)))

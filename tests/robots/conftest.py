@@ -12,7 +12,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from fake_pika import FakePikaDevice  # noqa: E402
 from fake_piper import FakePiper  # noqa: E402
-
 from robot_fakes import new_channel  # noqa: E402
 
 

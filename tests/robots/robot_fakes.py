@@ -22,7 +22,9 @@ def fake_rig():
 
     devices = [FakePiper(new_channel(), initial_rad=(0.1, 0.5, -0.5, 0.0, 0.2, 0.0))]
     try:
-        devices.append(FakePiper(new_channel("leader"), initial_rad=(0.11, 0.51, -0.49, 0.0, 0.21, 0.0), leader=True))
+        devices.append(
+            FakePiper(new_channel("leader"), initial_rad=(0.11, 0.51, -0.49, 0.0, 0.21, 0.0), leader=True)
+        )
         devices.append(FakePikaDevice("gripper", motor_angle=0.3))
         yield tuple(devices)
     finally:
@@ -40,14 +42,14 @@ def fake_pads(**kwargs):
 def driver_settings(fake_piper, fake_pika, **overrides):
     from lerobot_torl.robots.piper_pika.driver import PiperPikaSettings
 
-    kwargs = dict(
-        can_name=fake_piper.channel,
-        can_interface="virtual",
-        gripper_port=fake_pika.port,
-        tactile=fake_pads(),
-        rest_timeout_s=3.0,
+    kwargs = {
+        "can_name": fake_piper.channel,
+        "can_interface": "virtual",
+        "gripper_port": fake_pika.port,
+        "tactile": fake_pads(),
+        "rest_timeout_s": 3.0,
         # generous for a loaded CI box; the staleness logic itself is tested with explicit clocks
-        feedback_timeout_s=0.5,
-    )
+        "feedback_timeout_s": 0.5,
+    }
     kwargs.update(overrides)
     return PiperPikaSettings(**kwargs)

@@ -17,11 +17,21 @@ def test_chunk_runs_policy_steps_then_human_takeover_then_success(fake_piper, fa
     from lerobot_torl.robots.piper_pika.config_piper_pika import PiperPikaConfig
     from lerobot_torl.robots.teleop.config_piper_pika_teleop import PiperPikaTeleopConfig
 
-    robot = make_robot_from_config(PiperPikaConfig(
-        can_name=fake_piper.channel, can_interface="virtual", gripper_port=fake_pika.port, tactile=fake_pads(),
-        feedback_timeout_s=0.5, rest_timeout_s=2.0))
-    teleop = make_teleoperator_from_config(PiperPikaTeleopConfig(
-        leader_can_name=fake_leader.channel, leader_can_interface="virtual", takeover_input="none"))
+    robot = make_robot_from_config(
+        PiperPikaConfig(
+            can_name=fake_piper.channel,
+            can_interface="virtual",
+            gripper_port=fake_pika.port,
+            tactile=fake_pads(),
+            feedback_timeout_s=0.5,
+            rest_timeout_s=2.0,
+        )
+    )
+    teleop = make_teleoperator_from_config(
+        PiperPikaTeleopConfig(
+            leader_can_name=fake_leader.channel, leader_can_interface="virtual", takeover_input="none"
+        )
+    )
     env = PiperPikaChunkEnv(robot, teleop, stage="latch_lock", fps=50)
     try:
         obs = env.reset()
@@ -42,7 +52,9 @@ def test_chunk_runs_policy_steps_then_human_takeover_then_success(fake_piper, fa
         _, outcome = env.execute(chunk)
         assert outcome.is_human.tolist() == [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]
         assert outcome.terminated and outcome.success and outcome.rewards[-1] == 1.0
-        np.testing.assert_allclose(outcome.executed[:3, 0], chunk[:3, 0], atol=1e-5)  # policy steps as proposed
+        np.testing.assert_allclose(
+            outcome.executed[:3, 0], chunk[:3, 0], atol=1e-5
+        )  # policy steps as proposed
         # human steps follow the leader, limited by max_relative_target from the measured pose
         assert np.all(np.abs(outcome.executed[3:, 1] - fake_leader.joints_rad()[1]) <= 0.05 + 1e-6)
         with pytest.raises(ValueError, match="chunk must be"):
@@ -65,8 +77,8 @@ class _CountingRobot:
     def get_observation(self):
         from lerobot_torl.data.schema import WRENCH_NAMES
 
-        obs = {name: 0.0 for name in STATE_NAMES}
-        obs.update({name: 0.0 for name in WRENCH_NAMES})
+        obs = dict.fromkeys(STATE_NAMES, 0.0)
+        obs.update(dict.fromkeys(WRENCH_NAMES, 0.0))
         obs["left.fx"], obs["right.fz"] = float(self.observations), -float(self.observations)
         self.observations += 1
         return obs
@@ -97,10 +109,15 @@ def test_chunk_env_history_is_ten_samples_0p2_s_apart_at_20_hz():
     env = PiperPikaChunkEnv(_CountingRobot(), _IdleTeleop(), stage="latch_lock", fps=20, connect=False)
     obs = env.reset()
     assert obs["wrench_history"].shape == (10, 12)
-    assert obs["wrench_history"][:, 0].tolist() == [0.0] * 10  # before 2 s: the episode's first sample repeats
+    assert (
+        obs["wrench_history"][:, 0].tolist() == [0.0] * 10
+    )  # before 2 s: the episode's first sample repeats
     assert env.in_window(obs) and env.stage_index(obs) == 2  # window=episode: the declared stage
-    expected_start = {1: [0, 0, 0, 0, 0, 0, 0, 2, 6, 10], 4: [4, 8, 12, 16, 20, 24, 28, 32, 36, 40],
-                      5: [14, 18, 22, 26, 30, 34, 38, 42, 46, 50]}
+    expected_start = {
+        1: [0, 0, 0, 0, 0, 0, 0, 2, 6, 10],
+        4: [4, 8, 12, 16, 20, 24, 28, 32, 36, 40],
+        5: [14, 18, 22, 26, 30, 34, 38, 42, 46, 50],
+    }
     for chunk in range(1, 6):
         start = obs["agent_pos"]
         obs, outcome = env.execute(np.repeat(start[None], 10, axis=0))
@@ -125,15 +142,21 @@ def test_chunk_env_keys_window_opens_on_the_stage_number_key():
 
     teleop = _IdleTeleop()
     teleop.core = SimpleNamespace(stage=2, estop_requested=False)  # left over from the previous episode
-    env = PiperPikaChunkEnv(_CountingRobot(), teleop, stage="latch_lock", fps=50, connect=False, window="keys")
+    env = PiperPikaChunkEnv(
+        _CountingRobot(), teleop, stage="latch_lock", fps=50, connect=False, window="keys"
+    )
     obs = env.reset()
-    assert teleop.core.stage is None and not env.in_window(obs) and env.stage_index(obs) == 0  # reset clears it
+    assert (
+        teleop.core.stage is None and not env.in_window(obs) and env.stage_index(obs) == 0
+    )  # reset clears it
     teleop.core.stage = 2  # the operator pressed "2" (latch_lock in the default stage labels)
     obs, _ = env.execute(np.repeat(obs["agent_pos"][None], 10, axis=0))
     assert env.in_window(obs) and env.stage_index(obs) == 2
     teleop.core.stage = 0  # "0": back to base
     obs, _ = env.execute(np.repeat(obs["agent_pos"][None], 10, axis=0))
     assert not env.in_window(obs)
-    estimator_env = PiperPikaChunkEnv(_CountingRobot(), teleop, stage="latch_lock", fps=50, connect=False, window="estimator")
+    estimator_env = PiperPikaChunkEnv(
+        _CountingRobot(), teleop, stage="latch_lock", fps=50, connect=False, window="estimator"
+    )
     with pytest.raises(RuntimeError, match="estimator"):
         estimator_env.in_window(estimator_env.reset())

@@ -15,11 +15,22 @@ from lerobot_torl.data import schema
 
 
 def dry_run_flags(root: Path) -> list[str]:
-    return ["--robot.type=piper_pika_fake_rig", "--teleop.type=piper_pika_teleop_fake_rig", "--teleop.takeover_input=none",
-            "--teleop.start_intervening=true", "--dataset.repo_id=local/dry_run", f"--dataset.root={root}",
-            "--dataset.single_task=lock the latch", "--dataset.num_episodes=1", "--dataset.episode_time_s=1.5",
-            "--dataset.reset_time_s=0", "--dataset.fps=20", "--dataset.video=false", "--dataset.push_to_hub=false",
-            "--play_sounds=false"]
+    return [
+        "--robot.type=piper_pika_fake_rig",
+        "--teleop.type=piper_pika_teleop_fake_rig",
+        "--teleop.takeover_input=none",
+        "--teleop.start_intervening=true",
+        "--dataset.repo_id=local/dry_run",
+        f"--dataset.root={root}",
+        "--dataset.single_task=lock the latch",
+        "--dataset.num_episodes=1",
+        "--dataset.episode_time_s=1.5",
+        "--dataset.reset_time_s=0",
+        "--dataset.fps=20",
+        "--dataset.video=false",
+        "--dataset.push_to_hub=false",
+        "--play_sounds=false",
+    ]
 
 
 @pytest.mark.slow
@@ -30,8 +41,15 @@ def test_torl_record_dry_run_on_the_shipped_fake_rig(tmp_path):
     root = tmp_path / "dry_run"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
-    result = subprocess.run([str(Path(sys.executable).parent / "torl-record"), *dry_run_flags(root)], env=env,
-                            capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL, cwd=tmp_path)
+    result = subprocess.run(
+        [str(Path(sys.executable).parent / "torl-record"), *dry_run_flags(root)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+        cwd=tmp_path,
+    )
     assert result.returncode == 0, result.stderr[-6000:]
     report = validate(root)
     assert report.ok and report.episodes == 1, [p.line() for p in report.problems]
@@ -49,6 +67,9 @@ def test_fake_rig_refuses_a_channel_it_does_not_run_on():
     from lerobot_torl.robots.fake_rig.rig import FakeRig
 
     rig = FakeRig.get()
-    with pytest.raises(ValueError, match=r"--robot.can_name=can0: the fake rig of this process runs on torl_fake_rig_follower"):
+    with pytest.raises(
+        ValueError,
+        match=r"--robot.can_name=can0: the fake rig of this process runs on torl_fake_rig_follower",
+    ):
         FakeRig.get(follower_channel="can0")
     assert FakeRig.get(follower_channel=rig.follower_channel) is rig

@@ -6,7 +6,6 @@ import struct
 
 import numpy as np
 import pytest
-
 from torl_testing import wait_until
 
 from lerobot_torl.robots.piper_pika.pika_serial import (
@@ -37,7 +36,10 @@ def test_json_parser_handles_split_objects_crlf_and_trailing_commas():
     out = []
     for i in range(0, len(stream), 7):
         out += parser.feed(stream[i : i + 7])
-    assert out == [{"motor": {"Speed": 0.5, "Current": -12, "Position": 0.25}}, {"AS5047": {"rad": 1.0}, "Command": 1}]
+    assert out == [
+        {"motor": {"Speed": 0.5, "Current": -12, "Position": 0.25}},
+        {"AS5047": {"rad": 1.0}, "Command": 1},
+    ]
 
 
 def test_linkage_model_round_trips_and_is_monotonic():
@@ -87,5 +89,3 @@ def test_missing_port_and_silent_device_say_what_to_check(fake_pika, tmp_path):
     fake_pika.silent.set()
     with pytest.raises(PikaError, match="no telemetry"):
         PikaGripper(fake_pika.port, telemetry_timeout_s=0.3).connect()
-
-

@@ -12,16 +12,19 @@ import time
 import numpy as np
 import pytest
 from robot_fakes import driver_settings, new_channel
+from torl_testing import wait_until
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data.schema import STATE_NAMES, WRENCH_NAMES
 from lerobot_torl.robots.piper_pika.constants import MILLIDEG_PER_RAD, default_joint_limits
 from lerobot_torl.robots.piper_pika.driver import EmergencyStopError, PiperPikaDriver, PiperPikaError
-from lerobot_torl.robots.piper_pika.pika_serial import PikaCommand, PikaError, motor_angle_from_opening, opening_from_motor_angle
+from lerobot_torl.robots.piper_pika.pika_serial import (
+    PikaCommand,
+    PikaError,
+    motor_angle_from_opening,
+    opening_from_motor_angle,
+)
 from lerobot_torl.robots.tactile import StaleTactileError
-from torl_testing import wait_until
-
-
 
 
 @pytest.fixture
@@ -69,19 +72,28 @@ def test_action_reaches_the_bus_in_sdk_units(driver, fake_piper, fake_pika):
     assert frames[0].data[2] == driver.settings.speed_percent
     j1, j2 = struct.unpack(">ii", bytes(frames[1].data))
     assert (j1, j2) == (round(0.12 * 180 / math.pi * 1000), round(0.52 * 180 / math.pi * 1000))
-    assert wait_until(lambda: fake_pika.position_commands() and abs(fake_pika.position_commands()[-1] - motor_angle_from_opening(sent["gripper.pos"])) < 1e-5)
+    assert wait_until(
+        lambda: (
+            fake_pika.position_commands()
+            and abs(fake_pika.position_commands()[-1] - motor_angle_from_opening(sent["gripper.pos"])) < 1e-5
+        )
+    )
     assert wait_until(lambda: np.allclose(fake_piper.joints_rad(), target, atol=1e-4))
 
 
 def test_targets_are_clamped_to_the_joint_table_intersection(fake_piper, fake_pika):
-    d = PiperPikaDriver(driver_settings(fake_piper, fake_pika, max_relative_target=None, max_gripper_step_m=None))
+    d = PiperPikaDriver(
+        driver_settings(fake_piper, fake_pika, max_relative_target=None, max_gripper_step_m=None)
+    )
     d.connect()
     try:
         lower, upper = default_joint_limits()
         assert upper[5] == pytest.approx(math.radians(120))  # SDK tighter than the model (3.14)
         assert lower[2] == pytest.approx(-2.697)  # model tighter than the SDK (-170 deg)
         sent = d.send_action(action_from([9.0, -1.0, -9.0, 0.0, 2.0, 5.0], 0.5))
-        assert [sent[k] for k in STATE_NAMES[:6]] == pytest.approx([upper[0], 0.0, lower[2], 0.0, upper[4], upper[5]])
+        assert [sent[k] for k in STATE_NAMES[:6]] == pytest.approx(
+            [upper[0], 0.0, lower[2], 0.0, upper[4], upper[5]]
+        )
         assert sent["gripper.pos"] == pytest.approx(0.09)
         assert wait_until(lambda: fake_piper.joint_commands[-1][5] == 120000)
         assert round(math.radians(120) * MILLIDEG_PER_RAD) == 120000
@@ -105,7 +117,11 @@ def test_wrench_guard_holds_pose_and_never_closes_the_gripper(driver, fake_piper
     sent = driver.send_action(action_from(present + 0.03, opening - 0.01))  # move and squeeze harder
     np.testing.assert_allclose([sent[k] for k in STATE_NAMES[:6]], present, atol=1e-5)
     assert sent["gripper.pos"] == pytest.approx(opening, abs=1e-6)
-    assert driver.guard_active and driver.guard_events[-1].kind == "engaged" and driver.guard_events[-1].pad == "left"
+    assert (
+        driver.guard_active
+        and driver.guard_events[-1].kind == "engaged"
+        and driver.guard_events[-1].pad == "left"
+    )
     opened = driver.send_action(action_from(present, opening + 0.01))  # opening is still allowed
     assert opened["gripper.pos"] == pytest.approx(opening + 0.01, abs=1e-5)
     driver.pads["left"].set_force(fz=2.0)
@@ -184,29 +200,38 @@ def test_disconnect_does_not_disable_away_from_rest(fake_piper, fake_pika):
 
 
 def test_connection_errors_say_what_to_check(fake_piper, fake_pika, tmp_path):
-    from lerobot_torl.robots.piper_pika.driver import PiperPikaSettings
-
     from robot_fakes import fake_pads
 
+    from lerobot_torl.robots.piper_pika.driver import PiperPikaSettings
+
     lonely = new_channel("nobody")
-    settings = PiperPikaSettings(can_name=lonely, can_interface="virtual", gripper_port=fake_pika.port,
-                                 tactile=fake_pads(), connect_timeout_s=0.3)
+    settings = PiperPikaSettings(
+        can_name=lonely,
+        can_interface="virtual",
+        gripper_port=fake_pika.port,
+        tactile=fake_pads(),
+        connect_timeout_s=0.3,
+    )
     with pytest.raises(PiperPikaError, match=f"no joint feedback .*{lonely}.*powered"):
         PiperPikaDriver(settings).connect()
-    missing_can = PiperPikaSettings(can_name="torl_no_such_can", gripper_port=fake_pika.port, tactile=fake_pads())
+    missing_can = PiperPikaSettings(
+        can_name="torl_no_such_can", gripper_port=fake_pika.port, tactile=fake_pads()
+    )
     with pytest.raises(PiperPikaError, match="torl_no_such_can.*ip link set torl_no_such_can"):
         PiperPikaDriver(missing_can).connect()  # the real socketcan path: the interface does not exist
     with pytest.raises(PikaError, match="ttyUSB_nope"):
-        PiperPikaDriver(driver_settings(fake_piper, fake_pika, gripper_port=str(tmp_path / "ttyUSB_nope"))).connect()
+        PiperPikaDriver(
+            driver_settings(fake_piper, fake_pika, gripper_port=str(tmp_path / "ttyUSB_nope"))
+        ).connect()
     fake_piper.enable_on_request = False
     with pytest.raises(PiperPikaError, match="enabled"):
         PiperPikaDriver(driver_settings(fake_piper, fake_pika, connect_timeout_s=0.3)).connect()
 
 
 def test_settings_validation_names_the_field():
-    from lerobot_torl.robots.piper_pika.driver import PiperPikaSettings
-
     from robot_fakes import fake_pads
+
+    from lerobot_torl.robots.piper_pika.driver import PiperPikaSettings
 
     with pytest.raises(ConfigError, match="tactile"):
         PiperPikaSettings(tactile={"left": fake_pads()["left"]})
@@ -219,13 +244,15 @@ def test_settings_validation_names_the_field():
 def test_lerobot_robot_class_with_fake_cameras(fake_piper, fake_pika):
     import fake_camera  # noqa: F401 - registers type fake_camera
     from lerobot.robots import make_robot_from_config
+    from robot_fakes import fake_pads
 
     from lerobot_torl.robots.piper_pika.config_piper_pika import PiperPikaConfig
 
-    from robot_fakes import fake_pads
-
     config = PiperPikaConfig(
-        can_name=fake_piper.channel, can_interface="virtual", gripper_port=fake_pika.port, tactile=fake_pads(),
+        can_name=fake_piper.channel,
+        can_interface="virtual",
+        gripper_port=fake_pika.port,
+        tactile=fake_pads(),
         cameras={"wrist": fake_camera.FakeCameraConfig(width=32, height=24, fps=30)},
     )
     robot = make_robot_from_config(config)
@@ -242,7 +269,10 @@ def test_lerobot_robot_class_with_fake_cameras(fake_piper, fake_pika):
     finally:
         robot.disconnect()
     failing = PiperPikaConfig(
-        can_name=new_channel(), can_interface="virtual", gripper_port=fake_pika.port, tactile=fake_pads(),
+        can_name=new_channel(),
+        can_interface="virtual",
+        gripper_port=fake_pika.port,
+        tactile=fake_pads(),
         cameras={"global": fake_camera.FakeCameraConfig(width=8, height=8, fps=30, fail_on_connect=True)},
     )
     arm = __import__("fake_piper").FakePiper(failing.can_name)

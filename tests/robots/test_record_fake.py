@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import sys
 
+import fake_camera  # noqa: F401 - registers camera type fake_camera
 import numpy as np
 import pytest
 from fake_pika import FakePikaDevice
 from fake_piper import FakePiper
 
-import fake_camera  # noqa: F401 - registers camera type fake_camera
 from lerobot_torl.data import schema
 
 PADS_FLAG = "--robot.tactile={left: {type: fake, fz: 3.0, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}"
@@ -75,7 +75,9 @@ def test_stock_lerobot_record_with_piper_pika_then_from_state(rig, tmp_path, mon
 
     ds = LeRobotDataset("local/stock", root=root)
     names = ds.meta.features["observation.state"]["names"]
-    assert names == list(schema.STATE_NAMES) + list(schema.WRENCH_NAMES)  # wrench floats land in the state by name
+    assert names == list(schema.STATE_NAMES) + list(
+        schema.WRENCH_NAMES
+    )  # wrench floats land in the state by name
     assert ds.meta.features["action"]["names"] == list(schema.STATE_NAMES)
     assert ds.meta.robot_type == "piper_pika" and ds.num_frames >= 5
     frame = ds[ds.num_frames - 1]
@@ -88,15 +90,26 @@ def test_stock_lerobot_record_with_piper_pika_then_from_state(rig, tmp_path, mon
 
     # lerobot-replay drives a (fresh) robot with the recorded actions
     from lerobot.scripts import lerobot_replay
-
     from robot_fakes import new_channel
 
     replay_arm = FakePiper(new_channel("replay"), initial_rad=(0.1, 0.5, -0.5, 0.0, 0.2, 0.0))
     try:
-        robot_flags = [f for f in argv[1:] if f.startswith("--robot.") and not f.startswith("--robot.can_name")]
-        monkeypatch.setattr(sys, "argv", ["lerobot-replay", *robot_flags, f"--robot.can_name={replay_arm.channel}",
-                                          "--dataset.repo_id=local/stock", f"--dataset.root={root}",
-                                          "--dataset.episode=0", "--play_sounds=false"])
+        robot_flags = [
+            f for f in argv[1:] if f.startswith("--robot.") and not f.startswith("--robot.can_name")
+        ]
+        monkeypatch.setattr(
+            sys,
+            "argv",
+            [
+                "lerobot-replay",
+                *robot_flags,
+                f"--robot.can_name={replay_arm.channel}",
+                "--dataset.repo_id=local/stock",
+                f"--dataset.root={root}",
+                "--dataset.episode=0",
+                "--play_sounds=false",
+            ],
+        )
         lerobot_replay.main()
         recorded = ds[ds.num_frames - 1]["action"].numpy()[:6]
         targets = np.array(replay_arm.joint_commands) / (1000 * 180 / np.pi)
@@ -129,7 +142,13 @@ def test_torl_record_cli_writes_the_project_schema(rig, tmp_path, monkeypatch):
 
     arm, leader, pika = rig
     root = tmp_path / "torl"
-    argv = ["torl-record", *common_flags(arm, leader, pika, root, "torl"), "--teleop.start_intervening=true", "--taxels=true", "--tare_s=0.1"]
+    argv = [
+        "torl-record",
+        *common_flags(arm, leader, pika, root, "torl"),
+        "--teleop.start_intervening=true",
+        "--taxels=true",
+        "--tare_s=0.1",
+    ]
     monkeypatch.setattr(sys, "argv", argv)
     torl_record.main()
 
@@ -137,9 +156,17 @@ def test_torl_record_cli_writes_the_project_schema(rig, tmp_path, monkeypatch):
     assert report.episodes == 1
     info = read_info(root)
     assert info["robot_type"] == "piper_pika"
-    for key in (schema.WRENCH, schema.IS_INTERVENTION, schema.STAGE, schema.tactile_key("left"), "observation.images.wrist"):
+    for key in (
+        schema.WRENCH,
+        schema.IS_INTERVENTION,
+        schema.STAGE,
+        schema.tactile_key("left"),
+        "observation.images.wrist",
+    ):
         assert key in info["features"], key
-    cols = load_columns(root, [schema.WRENCH, schema.IS_INTERVENTION, schema.DONE, schema.tactile_key("left"), schema.ACTION])
+    cols = load_columns(
+        root, [schema.WRENCH, schema.IS_INTERVENTION, schema.DONE, schema.tactile_key("left"), schema.ACTION]
+    )
     # --tare_s zeroed the constant fake load (3 N left, 1 N right) before recording
     assert np.allclose(cols[schema.WRENCH], 0.0, atol=1e-4)
     assert np.all(cols[schema.IS_INTERVENTION] == 1.0)
@@ -155,13 +182,15 @@ def run_scripted_recorder(rig, root, script):
     from lerobot.robots import make_robot_from_config
     from lerobot.teleoperators import make_teleoperator_from_config
 
-    from lerobot_torl.robots.record import Recorder, _record_config_class
     from lerobot_torl.registry import register_all
+    from lerobot_torl.robots.record import Recorder, _record_config_class
 
     register_all(raise_errors=True)
     arm, leader, pika = rig
     flags = common_flags(arm, leader, pika, root, root.name)
-    flags = [f for f in flags if not f.startswith("--dataset.episode_time_s")] + ["--dataset.episode_time_s=30"]
+    flags = [f for f in flags if not f.startswith("--dataset.episode_time_s")] + [
+        "--dataset.episode_time_s=30"
+    ]
     cfg = draccus.parse(config_class=_record_config_class(), args=flags)
     robot, teleop = make_robot_from_config(cfg.robot), make_teleoperator_from_config(cfg.teleop)
     keys = teleop.core.injected
@@ -195,7 +224,9 @@ def test_torl_record_marks_control_source_stage_and_success_from_keys(rig, tmp_p
     run_scripted_recorder(rig, root, {3: "space", 8: "2", 12: "space", 16: "s"})
 
     assert_valid(root)
-    cols = load_columns(root, [schema.IS_INTERVENTION, schema.STAGE, schema.REWARD, schema.DONE, schema.ACTION, schema.STATE])
+    cols = load_columns(
+        root, [schema.IS_INTERVENTION, schema.STAGE, schema.REWARD, schema.DONE, schema.ACTION, schema.STATE]
+    )
     human = cols[schema.IS_INTERVENTION].reshape(-1)
     stage = cols[schema.STAGE].reshape(-1)
     assert len(human) == 16  # the success key ends the episode at step 16
@@ -226,12 +257,21 @@ def test_console_scripts_in_a_separate_process(script, tmp_path):
     root = tmp_path / script
     flags = common_flags(arm, leader, pika, root, script.replace("-", "_"))
     extra = ["--dataset.no_stamp=true"] if script == "lerobot-record" else ["--teleop.start_intervening=true"]
-    env = dict(os.environ, TORL_FAKE_ARM=arm.channel, TORL_FAKE_LEADER=leader.channel,
-               PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    env = dict(
+        os.environ,
+        TORL_FAKE_ARM=arm.channel,
+        TORL_FAKE_LEADER=leader.channel,
+        PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]),
+    )
     exe = Path(sys.executable).parent / script
     try:
-        result = subprocess.run([str(exe), "--robot.discover_packages_path=torl_fake_rig", *flags, *extra],
-                                env=env, capture_output=True, text=True, timeout=240)
+        result = subprocess.run(
+            [str(exe), "--robot.discover_packages_path=torl_fake_rig", *flags, *extra],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
     finally:
         pika.close()
     assert result.returncode == 0, result.stderr[-3000:]
@@ -269,10 +309,17 @@ def test_torl_record_refuses_taxel_pads_whose_grid_is_not_the_schemas_before_rec
 
     from lerobot_torl.robots.record import _schema_options
 
-    cfg = SimpleNamespace(taxels=True, image_height=None, image_width=None, stage_labels=["base"],
-                          dataset=SimpleNamespace(video=False, fps=20))
+    cfg = SimpleNamespace(
+        taxels=True,
+        image_height=None,
+        image_width=None,
+        stage_labels=["base"],
+        dataset=SimpleNamespace(video=False, fps=20),
+    )
     pads = fake_pads()
-    assert _schema_options(cfg, SimpleNamespace(config=SimpleNamespace(cameras={}, tactile=pads))).include_taxels
+    assert _schema_options(
+        cfg, SimpleNamespace(config=SimpleNamespace(cameras={}, tactile=pads))
+    ).include_taxels
     pads["left"] = fake_pads(rows=6, cols=8)["left"]  # same 144 values, rows and columns swapped
     with pytest.raises(ValueError, match=r"--robot.tactile.left is 6 x 8 taxels.*\(8, 6, 3\)"):
         _schema_options(cfg, SimpleNamespace(config=SimpleNamespace(cameras={}, tactile=pads)))

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
-
 from torl_testing import wait_until
 
 from lerobot_torl.config_errors import ConfigError
@@ -21,8 +19,6 @@ from lerobot_torl.robots.tactile import (
     TactileError,
     make_tactile_sensor,
 )
-
-
 
 
 @pytest.fixture
@@ -125,7 +121,10 @@ class PadsSource:
         self.calls += 1
         left = np.zeros((8, 6, 3), np.float32)
         left[0, 0, 2] = 1.5
-        return {"left": (left, np.array([0, 0, 1.5, 0, 0, 0.01])), "right": (np.ones((8, 6, 3)), np.arange(6.0))}
+        return {
+            "left": (left, np.array([0, 0, 1.5, 0, 0, 0.01])),
+            "right": (np.ones((8, 6, 3)), np.arange(6.0)),
+        }
 
 
 def test_sim_backend_reads_pads_from_any_source():
@@ -163,7 +162,9 @@ def test_sim_backend_resolves_a_module_attribute(tmp_path, monkeypatch):
 
 
 def test_tacta_without_sdk_says_what_to_install():
-    sensor = make_tactile_sensor(TactaSensorConfig(device="/dev/tacta_left", sdk_module="no_such_tacta_sdk"), "left")
+    sensor = make_tactile_sensor(
+        TactaSensorConfig(device="/dev/tacta_left", sdk_module="no_such_tacta_sdk"), "left"
+    )
     with pytest.raises(TactileError, match="no_such_tacta_sdk.*TactaDevice"):
         sensor.connect()
     with pytest.raises(TactileError, match="no device"):
@@ -171,7 +172,8 @@ def test_tacta_without_sdk_says_what_to_install():
 
 
 def test_tacta_adapter_drives_a_vendor_shim(tmp_path, monkeypatch):
-    (tmp_path / "torl_fake_tacta_shim.py").write_text(textwrap.dedent("""
+    (tmp_path / "torl_fake_tacta_shim.py").write_text(
+        textwrap.dedent("""
         import time
         import numpy as np
         opened = []
@@ -185,7 +187,8 @@ def test_tacta_adapter_drives_a_vendor_shim(tmp_path, monkeypatch):
             def read_frame(self, timeout_s):
                 time.sleep(0.005)
                 return {"taxels": np.full((8, 6, 3), -0.5), "wrench": [0, 0, -24.0, 0, 0, 0], "timestamp": 12.5}
-    """))
+    """)
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     config = TactaSensorConfig(device="/dev/tacta_left", sdk_module="torl_fake_tacta_shim", force_sign=-1.0)
     sensor = make_tactile_sensor(config, "left")
@@ -213,7 +216,9 @@ def _write_dataset(root, n=40):
             wrench[2] = i  # left.fz = frame index
             wrench[8] = -i  # right.fz
             taxels = {"left": np.full((8, 6, 3), i, np.float32), "right": np.zeros((8, 6, 3), np.float32)}
-            writer.add_frame(schema.Frame(state=np.zeros(7), wrench=wrench, action=np.zeros(7), taxels=taxels), task="t")
+            writer.add_frame(
+                schema.Frame(state=np.zeros(7), wrench=wrench, action=np.zeros(7), taxels=taxels), task="t"
+            )
         writer.save_episode()
 
 

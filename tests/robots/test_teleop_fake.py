@@ -7,15 +7,13 @@ import os
 
 import numpy as np
 import pytest
+from torl_testing import wait_until
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.robots.piper_pika.pika_serial import opening_from_motor_angle
 from lerobot_torl.robots.teleop.inputs import EvdevPedalInput, QueueInput, pack_input_event
 from lerobot_torl.robots.teleop.intervention import InterventionSettings, InterventionTeleopCore
 from lerobot_torl.robots.teleop.leaders import LeaderError
-from torl_testing import wait_until
-
-
 
 
 @pytest.fixture
@@ -26,7 +24,9 @@ def keys():
 @pytest.fixture
 def teleop(fake_leader, keys):
     core = InterventionTeleopCore(
-        InterventionSettings(leader_can_name=fake_leader.channel, leader_can_interface="virtual", takeover_input="none"),
+        InterventionSettings(
+            leader_can_name=fake_leader.channel, leader_can_interface="virtual", takeover_input="none"
+        ),
         inputs=[keys],
     )
     core.connect()
@@ -35,9 +35,19 @@ def teleop(fake_leader, keys):
 
 
 def test_leader_arm_joints_arrive_in_radians(teleop, fake_leader):
-    assert wait_until(lambda: np.allclose(list(teleop.get_action().values())[:6], fake_leader.joints_rad(), atol=1e-5))
+    assert wait_until(
+        lambda: np.allclose(list(teleop.get_action().values())[:6], fake_leader.joints_rad(), atol=1e-5)
+    )
     action = teleop.get_action()
-    assert list(action) == ["joint_1.pos", "joint_2.pos", "joint_3.pos", "joint_4.pos", "joint_5.pos", "joint_6.pos", "gripper.pos"]
+    assert list(action) == [
+        "joint_1.pos",
+        "joint_2.pos",
+        "joint_3.pos",
+        "joint_4.pos",
+        "joint_5.pos",
+        "joint_6.pos",
+        "gripper.pos",
+    ]
     fake_leader.set_joints_rad([0.3, 0.6, -0.7, 0.1, -0.2, 0.4])
     assert wait_until(lambda: teleop.get_action()["joint_3.pos"] == pytest.approx(-0.7, abs=1e-5))
 
@@ -69,8 +79,12 @@ def test_stage_keys_and_emergency_stop(teleop, keys):
 
 def test_hold_mode_is_a_dead_man_switch(fake_leader, keys):
     core = InterventionTeleopCore(
-        InterventionSettings(leader_can_name=fake_leader.channel, leader_can_interface="virtual", takeover_input="none",
-                             takeover_mode="hold"),
+        InterventionSettings(
+            leader_can_name=fake_leader.channel,
+            leader_can_interface="virtual",
+            takeover_input="none",
+            takeover_mode="hold",
+        ),
         inputs=[keys],
     )
     keys.press("space")
@@ -100,9 +114,16 @@ def test_foot_pedal_from_an_evdev_stream(tmp_path):
 
 
 def test_pika_sense_drives_gripper_and_its_button_takes_over(fake_leader, fake_sense):
-    core = InterventionTeleopCore(InterventionSettings(
-        leader_can_name=fake_leader.channel, leader_can_interface="virtual", gripper_source="pika_sense",
-        sense_port=fake_sense.port, takeover_input="sense_button", takeover_mode="hold"))
+    core = InterventionTeleopCore(
+        InterventionSettings(
+            leader_can_name=fake_leader.channel,
+            leader_can_interface="virtual",
+            gripper_source="pika_sense",
+            sense_port=fake_sense.port,
+            takeover_input="sense_button",
+            takeover_mode="hold",
+        )
+    )
     core.connect()
     try:
         assert core.get_action()["gripper.pos"] == pytest.approx(opening_from_motor_angle(0.6), abs=1e-6)
@@ -119,7 +140,10 @@ def test_silent_leader_is_reported():
     from robot_fakes import new_channel
 
     core = InterventionTeleopCore(
-        InterventionSettings(leader_can_name=new_channel("silent"), leader_can_interface="virtual", takeover_input="none"))
+        InterventionSettings(
+            leader_can_name=new_channel("silent"), leader_can_interface="virtual", takeover_input="none"
+        )
+    )
     core.leader.timeout_s = 0.2
     with pytest.raises(LeaderError, match="leader mode"):
         core.connect()
@@ -138,15 +162,24 @@ def test_lerobot_teleoperator_exposes_hil_events(fake_leader):
 
     from lerobot_torl.robots.teleop.config_piper_pika_teleop import PiperPikaTeleopConfig
 
-    config = PiperPikaTeleopConfig(leader_can_name=fake_leader.channel, leader_can_interface="virtual",
-                                   takeover_input="none", start_intervening=True)
+    config = PiperPikaTeleopConfig(
+        leader_can_name=fake_leader.channel,
+        leader_can_interface="virtual",
+        takeover_input="none",
+        start_intervening=True,
+    )
     teleop = make_teleoperator_from_config(config)
     assert type(teleop).__name__ == "PiperPikaTeleop"
     teleop.connect()
     try:
         events = teleop.get_teleop_events()
-        assert set(events) == {TeleopEvents.IS_INTERVENTION, TeleopEvents.SUCCESS, TeleopEvents.FAILURE,
-                               TeleopEvents.TERMINATE_EPISODE, TeleopEvents.RERECORD_EPISODE}
+        assert set(events) == {
+            TeleopEvents.IS_INTERVENTION,
+            TeleopEvents.SUCCESS,
+            TeleopEvents.FAILURE,
+            TeleopEvents.TERMINATE_EPISODE,
+            TeleopEvents.RERECORD_EPISODE,
+        }
         assert events[TeleopEvents.IS_INTERVENTION] is True
         teleop.core.injected.tap("f")
         events = teleop.get_teleop_events()

@@ -9,10 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from lerobot.configs import PreTrainedConfig
-
-from lerobot_torl.policies.inference_only import InferenceOnlyConfig
-from lerobot_torl.config_errors import ConfigError
 from lerobot.utils.constants import OBS_ENV_STATE
+
+from lerobot_torl.config_errors import ConfigError
+from lerobot_torl.policies.inference_only import InferenceOnlyConfig
 
 TASKS = ("coffee_cup", "latch", "egg", "full_task")
 

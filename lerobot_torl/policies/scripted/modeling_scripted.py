@@ -6,10 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import Tensor
-
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
+from torch import Tensor
 
 from lerobot_torl.data.schema import WRENCH
 from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
@@ -57,15 +56,22 @@ class TorlScriptedPolicy(PreTrainedPolicy):
         batch_size = state.shape[0]
         while len(self._experts) < batch_size:
             imperfection = Imperfection() if self.config.imperfect else Imperfection.none()
-            self._experts.append(ScriptedExpert(self.config.task, imperfection,
-                                                seed=self.config.seed + int(self.episodes_started)))
+            self._experts.append(
+                ScriptedExpert(
+                    self.config.task, imperfection, seed=self.config.seed + int(self.episodes_started)
+                )
+            )
             self.episodes_started += 1
         wrench = batch[WRENCH].detach().cpu().numpy()
         env_state = batch[OBS_ENV_STATE].detach().cpu().numpy()
-        actions = np.stack([
-            self._experts[i].act({"agent_pos": state[i], "wrench": wrench[i], "environment_state": env_state[i]})
-            for i in range(batch_size)
-        ])
+        actions = np.stack(
+            [
+                self._experts[i].act(
+                    {"agent_pos": state[i], "wrench": wrench[i], "environment_state": env_state[i]}
+                )
+                for i in range(batch_size)
+            ]
+        )
         return torch.from_numpy(actions.astype(np.float32)).to(batch[OBS_STATE].device)
 
     def _check_task(self, descriptions) -> None:
@@ -77,15 +83,19 @@ class TorlScriptedPolicy(PreTrainedPolicy):
         for description in [descriptions] if isinstance(descriptions, str) else descriptions:
             env_task = _TASK_OF_DESCRIPTION.get(description)
             if env_task is not None and env_task != self.config.task:
-                raise ValueError(f"torl_scripted was made for --policy.task={self.config.task} but the env runs the "
-                                 f"{env_task!r} task (--env.task={env_task}): give both the same task")
+                raise ValueError(
+                    f"torl_scripted was made for --policy.task={self.config.task} but the env runs the "
+                    f"{env_task!r} task (--env.task={env_task}): give both the same task"
+                )
 
 
 def save_scripted_policy(directory: str | Path, task: str, imperfect: bool = False, seed: int = 0) -> Path:
     """Write a ``torl_scripted`` checkpoint (config, buffer, identity processors) for ``--policy.path``."""
     from lerobot_torl.policies.inference_only import save_inference_only_policy
 
-    return save_inference_only_policy(TorlScriptedPolicy(TorlScriptedConfig(task=task, imperfect=imperfect, seed=seed)), directory)
+    return save_inference_only_policy(
+        TorlScriptedPolicy(TorlScriptedConfig(task=task, imperfect=imperfect, seed=seed)), directory
+    )
 
 
 __all__ = ["TorlScriptedPolicy", "save_scripted_policy"]

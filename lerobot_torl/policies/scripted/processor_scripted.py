@@ -9,5 +9,7 @@ from lerobot_torl.policies.inference_only import make_passthrough_pre_post_proce
 from .configuration_scripted import TorlScriptedConfig
 
 
-def make_torl_scripted_pre_post_processors(config: TorlScriptedConfig, dataset_stats: dict | None = None, **kwargs: Any):
+def make_torl_scripted_pre_post_processors(
+    config: TorlScriptedConfig, dataset_stats: dict | None = None, **kwargs: Any
+):
     return make_passthrough_pre_post_processors(config.device)

@@ -58,7 +58,9 @@ class TorlDeployConfig:
 
     def __post_init__(self) -> None:
         if not self.reference_path:
-            raise ConfigError("--reference_path is required (a torl_reference checkpoint, …/pretrained_model)")
+            raise ConfigError(
+                "--reference_path is required (a torl_reference checkpoint, …/pretrained_model)"
+            )
         if not self.output_dir:
             raise ConfigError("--output_dir is required (the policy directory to write)")
         self.reference_path = _existing(self.reference_path, "--reference_path")
@@ -68,8 +70,10 @@ class TorlDeployConfig:
             self.estimator_path = _existing(self.estimator_path, "--estimator_path")
         for stage, path in self.refiners.items():
             if not stage or not path:
-                raise ConfigError(f"--refiners: {stage!r}: {path!r}; expected stage: path, "
-                                  "e.g. '{\"latch_lock\": \"outputs/latch_torl\"}'")
+                raise ConfigError(
+                    f"--refiners: {stage!r}: {path!r}; expected stage: path, "
+                    'e.g. \'{"latch_lock": "outputs/latch_torl"}\''
+                )
             self.refiners[stage] = str(newest_checkpoint(Path(_existing(path, f"--refiners.{stage}"))))
         check_range("--chunk_steps", self.chunk_steps, low=1)
 
@@ -92,8 +96,10 @@ def run(cfg: TorlDeployConfig) -> Path:
     with staged_output(cfg.output_dir, overwrite=True) as staging:
         save_torl_policy(staging, config)
     out = Path(cfg.output_dir).resolve()
-    print(f"wrote torl policy to {out} (refiners: {', '.join(cfg.refiners) or 'none'}; "
-          f"routing: {'stage estimator' if config.estimator_path else f'fixed route {config.fixed_route}'})")
+    print(
+        f"wrote torl policy to {out} (refiners: {', '.join(cfg.refiners) or 'none'}; "
+        f"routing: {'stage estimator' if config.estimator_path else f'fixed route {config.fixed_route}'})"
+    )
     return out
 
 

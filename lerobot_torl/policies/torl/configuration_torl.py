@@ -19,9 +19,13 @@ from lerobot_torl.policies.inference_only import InferenceOnlyConfig
 @dataclass
 class TorlConfig(InferenceOnlyConfig):
     reference_path: str = ""  # torl_reference checkpoint directory (policy + processors)
-    token_encoder_path: str | None = None  # frozen z_vla token encoder (required when a refiner or estimator uses z_vla)
+    token_encoder_path: str | None = (
+        None  # frozen z_vla token encoder (required when a refiner or estimator uses z_vla)
+    )
     estimator_path: str | None = None  # stage estimator directory (torl-stage train); None -> fixed_route
-    refiners: dict[str, str] = field(default_factory=dict)  # stage -> refiner checkpoint directory (torl-online)
+    refiners: dict[str, str] = field(
+        default_factory=dict
+    )  # stage -> refiner checkpoint directory (torl-online)
     fixed_route: str = "base"  # route of every chunk when there is no estimator
     task_description: str = ""  # language instruction given to the reference when the batch carries none
     chunk_steps: int = 10  # K executed steps per reference query [paper]
@@ -31,7 +35,9 @@ class TorlConfig(InferenceOnlyConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.fixed_route != "base" and self.fixed_route not in self.refiners:
-            raise ConfigError(f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}")
+            raise ConfigError(
+                f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}"
+            )
 
     def validate_features(self) -> None:
         pass

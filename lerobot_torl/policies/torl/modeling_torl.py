@@ -13,17 +13,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import Tensor
-
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import OBS_STATE
+from torch import Tensor
 
 from lerobot_torl.data.schema import WRENCH
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.refiner.context import stack_queries
-from lerobot_torl.rl.stage.gate import BASE_ROUTE, RouteGate, default_route_map
-from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
 from lerobot_torl.rl.reference import TorlReferenceSide, WrenchHistory
+from lerobot_torl.rl.refiner.context import stack_queries
+from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
+from lerobot_torl.rl.stage.gate import BASE_ROUTE, RouteGate, default_route_map
 
 from .configuration_torl import TorlConfig
 
@@ -60,9 +59,20 @@ class TorlPolicy(PreTrainedPolicy):
                 widths.add(self.estimator.cfg.dims.z_vla)
         if len(widths) > 1:
             raise ValueError(f"refiners/estimator disagree on the z_vla width: {sorted(widths)}")
-        self.dims = ContextDims(z_vla=widths.pop() if widths else ContextDims().z_vla, chunk=config.chunk_steps)
-        self.reference = (TorlReferenceSide(config.reference_path, self.dims, config.task_description, config.token_encoder_path, device=device)
-                          if config.reference_path else None)
+        self.dims = ContextDims(
+            z_vla=widths.pop() if widths else ContextDims().z_vla, chunk=config.chunk_steps
+        )
+        self.reference = (
+            TorlReferenceSide(
+                config.reference_path,
+                self.dims,
+                config.task_description,
+                config.token_encoder_path,
+                device=device,
+            )
+            if config.reference_path
+            else None
+        )
         self.route_counts: dict[str, int] = {}
         self._rows: list[_Row] = []
 
@@ -90,7 +100,11 @@ class TorlPolicy(PreTrainedPolicy):
             return None
         from lerobot_torl.rl.stage.estimator import OnlineStageRouter
 
-        gate = RouteGate(default_route_map(self.estimator.cfg.stage_labels, tuple(self.refiners)), self.estimator.cfg.confidence_threshold, self.estimator.cfg.consecutive_chunks)
+        gate = RouteGate(
+            default_route_map(self.estimator.cfg.stage_labels, tuple(self.refiners)),
+            self.estimator.cfg.confidence_threshold,
+            self.estimator.cfg.consecutive_chunks,
+        )
         return OnlineStageRouter(self.estimator, gate)
 
     def get_optim_params(self) -> list:
@@ -102,7 +116,9 @@ class TorlPolicy(PreTrainedPolicy):
             self.reference.reset()
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean"):
-        raise NotImplementedError("torl is a deployment policy; train its parts with lerobot-train / torl-stage / torl-online")
+        raise NotImplementedError(
+            "torl is a deployment policy; train its parts with lerobot-train / torl-stage / torl-online"
+        )
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -143,7 +159,11 @@ class TorlPolicy(PreTrainedPolicy):
             else:
                 row.history.push(w)
             if not row.queue:
-                raw = {k: v[b : b + 1] for k, v in batch.items() if isinstance(v, Tensor) and k.startswith("observation.")}
+                raw = {
+                    k: v[b : b + 1]
+                    for k, v in batch.items()
+                    if isinstance(v, Tensor) and k.startswith("observation.")
+                }
                 if isinstance(tasks, (list, tuple)) and tasks and tasks[b]:
                     raw["task"] = [tasks[b]]
                 row.queue.extend(self._plan(row, raw))

@@ -13,10 +13,9 @@ import re
 from pathlib import Path
 
 import torch
-from torch import nn
-
 from lerobot.policies.pi05.modeling_pi05 import PaliGemmaWithExpertModel, PI05Pytorch
 from lerobot.policies.pi_gemma import PaliGemmaForConditionalGenerationWithPiGemma, PiGemmaForCausalLM
+from torch import nn
 
 from .configuration_torl_reference import TorlReferenceConfig
 
@@ -31,7 +30,9 @@ def offline_tokenizer_vocab_size() -> int:
     import json
 
     data = json.loads((OFFLINE_TOKENIZER_DIR / "tokenizer.json").read_text())
-    return len(data["model"]["vocab"]) + len([t for t in data["added_tokens"] if t["content"] not in data["model"]["vocab"]])
+    return len(data["model"]["vocab"]) + len(
+        [t for t in data["added_tokens"] if t["content"] not in data["model"]["vocab"]]
+    )
 
 
 def small_hf_configs(config: TorlReferenceConfig, vocab_size: int):
@@ -44,17 +45,22 @@ def small_hf_configs(config: TorlReferenceConfig, vocab_size: int):
             f"--policy.image_resolution={config.image_resolution} must be a multiple of "
             f"--policy.small_patch_size={config.small_patch_size}"
         )
-    common = dict(
-        head_dim=config.small_head_dim,
-        num_attention_heads=JOINT_ATTENTION_HEADS,
-        num_key_value_heads=1,
-        num_hidden_layers=config.small_depth,
-        vocab_size=vocab_size,
-        hidden_activation="gelu_pytorch_tanh",
-        dtype="float32",
+    common = {
+        "head_dim": config.small_head_dim,
+        "num_attention_heads": JOINT_ATTENTION_HEADS,
+        "num_key_value_heads": 1,
+        "num_hidden_layers": config.small_depth,
+        "vocab_size": vocab_size,
+        "hidden_activation": "gelu_pytorch_tanh",
+        "dtype": "float32",
+    }
+    text = GemmaConfig(
+        hidden_size=config.small_vlm_width,
+        intermediate_size=config.small_vlm_mlp_dim,
+        use_adarms=False,
+        adarms_cond_dim=None,
+        **common,
     )
-    text = GemmaConfig(hidden_size=config.small_vlm_width, intermediate_size=config.small_vlm_mlp_dim,
-                       use_adarms=False, adarms_cond_dim=None, **common)
     vision = SiglipVisionConfig(
         hidden_size=config.small_vision_width,
         intermediate_size=config.small_vision_mlp_dim,
@@ -74,8 +80,13 @@ def small_hf_configs(config: TorlReferenceConfig, vocab_size: int):
         projection_dim=config.small_vlm_width,
         hidden_size=config.small_vlm_width,
     )
-    expert = GemmaConfig(hidden_size=config.small_expert_width, intermediate_size=config.small_expert_mlp_dim,
-                         use_adarms=True, adarms_cond_dim=config.small_expert_width, **common)
+    expert = GemmaConfig(
+        hidden_size=config.small_expert_width,
+        intermediate_size=config.small_expert_mlp_dim,
+        use_adarms=True,
+        adarms_cond_dim=config.small_expert_width,
+        **common,
+    )
     for cfg in (vlm.text_config, expert):
         cfg._attn_implementation = "eager"  # noqa: SLF001 - pi05 runs eager attention (explicit 4D masks)
     return vlm, expert
@@ -84,8 +95,14 @@ def small_hf_configs(config: TorlReferenceConfig, vocab_size: int):
 class SmallPaliGemmaWithExpertModel(PaliGemmaWithExpertModel):
     """``PaliGemmaWithExpertModel`` built from given HF configs; every method is LeRobot's."""
 
-    def __init__(self, vlm_config_hf, expert_config_hf, precision: str = "float32",
-                 freeze_vision_encoder: bool = False, train_expert_only: bool = False):
+    def __init__(
+        self,
+        vlm_config_hf,
+        expert_config_hf,
+        precision: str = "float32",
+        freeze_vision_encoder: bool = False,
+        train_expert_only: bool = False,
+    ):
         nn.Module.__init__(self)  # the parent __init__ hard-codes the pi05 sizes
         self.freeze_vision_encoder = freeze_vision_encoder
         self.train_expert_only = train_expert_only
@@ -106,7 +123,10 @@ class TorlBackbone(PI05Pytorch):
             self._init_small(config)
         # pi0.5 never calls either LM head (actions come from action_out_proj); freezing them keeps every
         # trainable parameter used in each step (DDP-safe) and spares optimizer state. Keys stay in the state dict.
-        for head in (self.paligemma_with_expert.paligemma.lm_head, self.paligemma_with_expert.gemma_expert.lm_head):
+        for head in (
+            self.paligemma_with_expert.paligemma.lm_head,
+            self.paligemma_with_expert.gemma_expert.lm_head,
+        ):
             head.weight.requires_grad_(False)
 
     def _init_small(self, config: TorlReferenceConfig) -> None:
@@ -116,8 +136,11 @@ class TorlBackbone(PI05Pytorch):
         vocab = offline_tokenizer_vocab_size() if config.tokenizer == "torl_offline" else PI05_VOCAB_SIZE
         vlm_hf, expert_hf = small_hf_configs(config, vocab)
         self.paligemma_with_expert = SmallPaliGemmaWithExpertModel(
-            vlm_hf, expert_hf, precision=config.dtype,
-            freeze_vision_encoder=config.freeze_vision_encoder, train_expert_only=config.train_expert_only,
+            vlm_hf,
+            expert_hf,
+            precision=config.dtype,
+            freeze_vision_encoder=config.freeze_vision_encoder,
+            train_expert_only=config.train_expert_only,
         )
         width = config.small_expert_width
         self.action_in_proj = nn.Linear(config.max_action_dim, width)
@@ -136,6 +159,7 @@ class TorlBackbone(PI05Pytorch):
 
 
 # --- pi0.5 checkpoint key mapping -----------------------------------------------------------------------
+
 
 def pi05_checkpoint_to_backbone_keys(state_dict: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """Map a pi0.5 checkpoint (openpi-converted or LeRobot ``pi05_base``) to ``TorlBackbone`` key names.
@@ -160,16 +184,22 @@ def pi05_checkpoint_to_backbone_keys(state_dict: dict[str, torch.Tensor]) -> dic
     return out
 
 
-TIED_VLM_KEYS = ("paligemma_with_expert.paligemma.lm_head.weight",
-                 "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight")
+TIED_VLM_KEYS = (
+    "paligemma_with_expert.paligemma.lm_head.weight",
+    "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight",
+)
 
 
 class BackboneKeyMismatchError(RuntimeError):
     pass
 
 
-def check_backbone_keys(backbone: nn.Module, checkpoint_keys: set[str], source: str,
-                        shapes: dict[str, tuple[int, ...]] | None = None) -> None:
+def check_backbone_keys(
+    backbone: nn.Module,
+    checkpoint_keys: set[str],
+    source: str,
+    shapes: dict[str, tuple[int, ...]] | None = None,
+) -> None:
     """Raise ``BackboneKeyMismatchError`` naming the keys when mapped checkpoint keys do not equal the backbone's."""
     model_state = backbone.state_dict()
     expected = set(model_state)
@@ -177,11 +207,18 @@ def check_backbone_keys(backbone: nn.Module, checkpoint_keys: set[str], source: 
     unexpected = sorted(checkpoint_keys - expected)
     wrong_shape = []
     if shapes:
-        wrong_shape = [f"{k}: checkpoint {shapes[k]} vs model {tuple(model_state[k].shape)}"
-                       for k in sorted(expected & checkpoint_keys) if tuple(shapes[k]) != tuple(model_state[k].shape)]
+        wrong_shape = [
+            f"{k}: checkpoint {shapes[k]} vs model {tuple(model_state[k].shape)}"
+            for k in sorted(expected & checkpoint_keys)
+            if tuple(shapes[k]) != tuple(model_state[k].shape)
+        ]
     if missing or unexpected or wrong_shape:
+
         def show(items):
-            return "\n    ".join(items[:10]) + (f"\n    ... and {len(items) - 10} more" if len(items) > 10 else "")
+            return "\n    ".join(items[:10]) + (
+                f"\n    ... and {len(items) - 10} more" if len(items) > 10 else ""
+            )
+
         raise BackboneKeyMismatchError(
             f"pi0.5 backbone weights from {source} do not match --policy.backbone (strict loading):\n"
             f"  missing ({len(missing)}):\n    {show(missing)}\n  unexpected ({len(unexpected)}):\n    {show(unexpected)}\n"
@@ -197,7 +234,9 @@ def resolve_safetensors(path_or_repo: str) -> Path:
     if path.is_dir():
         file = path / "model.safetensors"
         if not file.is_file():
-            raise FileNotFoundError(f"--policy.pretrained_backbone={path_or_repo}: no model.safetensors in {path}")
+            raise FileNotFoundError(
+                f"--policy.pretrained_backbone={path_or_repo}: no model.safetensors in {path}"
+            )
         return file
     from huggingface_hub import hf_hub_download
 

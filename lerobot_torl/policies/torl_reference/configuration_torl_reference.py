@@ -129,22 +129,33 @@ class TorlReferenceConfig(PI05Config):
         self.optimizer_lr = peak if self.optimizer_lr is None else self.optimizer_lr
         self.scheduler_decay_lr = final if self.scheduler_decay_lr is None else self.scheduler_decay_lr
         if self.tokenizer_max_length is None:
-            self.tokenizer_max_length = TOKENIZER_MAX_LENGTHS.get(self.tokenizer, TOKENIZER_MAX_LENGTHS["paligemma"])
+            self.tokenizer_max_length = TOKENIZER_MAX_LENGTHS.get(
+                self.tokenizer, TOKENIZER_MAX_LENGTHS["paligemma"]
+            )
         check_range("--policy.inference_noise_scale", self.inference_noise_scale, 0.0, 1.0)
-        check_range("--policy.contact_n_action_steps", self.contact_n_action_steps, 1, self.n_action_steps,
-                    allow_none=True)
+        check_range(
+            "--policy.contact_n_action_steps",
+            self.contact_n_action_steps,
+            1,
+            self.n_action_steps,
+            allow_none=True,
+        )
         if self.contact_n_action_steps is not None and self.fusion == "none":
-            raise ConfigError("--policy.contact_n_action_steps needs a policy that reads the fingertips; "
-                              "--policy.fusion=none is the touch-blind baseline (a touch-triggered re-plan would give "
-                              "it touch)")
+            raise ConfigError(
+                "--policy.contact_n_action_steps needs a policy that reads the fingertips; "
+                "--policy.fusion=none is the touch-blind baseline (a touch-triggered re-plan would give "
+                "it touch)"
+            )
         check_range("--policy.contact_force_threshold", self.contact_force_threshold, 0.0, low_open=True)
         check_range("--policy.tokenizer_max_length", self.tokenizer_max_length, 1)
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
         if self.use_relative_actions:
-            raise ConfigError("--policy.use_relative_actions must stay false: torl_reference converts chunks to deltas "
-                             "relative to the query state inside the policy (paper App. A.2, docs/dataset.md) and outputs absolute targets")
+            raise ConfigError(
+                "--policy.use_relative_actions must stay false: torl_reference converts chunks to deltas "
+                "relative to the query state inside the policy (paper App. A.2, docs/dataset.md) and outputs absolute targets"
+            )
         if self.tokenizer == "torl_offline" and self.backbone == "pi05" and self.pretrained_backbone:
             raise ConfigError(
                 "--policy.tokenizer=torl_offline cannot drive pretrained pi0.5 weights (their embedding rows are "
@@ -155,8 +166,10 @@ class TorlReferenceConfig(PI05Config):
                 f"the joint variable needs {STATE_DIM}+{self.wrench_dim} dims but max_action_dim={self.max_action_dim}"
             )
         if self.num_experts < 1 or not 1 <= self.forcevla_top_k <= self.num_experts:
-            raise ConfigError(f"need num_experts >= 1 and 1 <= forcevla_top_k <= num_experts, got "
-                             f"{self.num_experts}, {self.forcevla_top_k}")
+            raise ConfigError(
+                f"need num_experts >= 1 and 1 <= forcevla_top_k <= num_experts, got "
+                f"{self.num_experts}, {self.forcevla_top_k}"
+            )
 
     # What each fusion actually switches on, in one place (the model and the docs read these).
     @property
@@ -169,7 +182,9 @@ class TorlReferenceConfig(PI05Config):
 
     @property
     def predict_future_wrench_effective(self) -> bool:
-        return {"torl": self.predict_future_wrench, "ta_vla": True, "forcevla": False, "none": False}[self.fusion]
+        return {"torl": self.predict_future_wrench, "ta_vla": True, "forcevla": False, "none": False}[
+            self.fusion
+        ]
 
     @property
     def moe_effective(self) -> bool:
@@ -203,9 +218,7 @@ class TorlReferenceConfig(PI05Config):
         """
         kept: dict[str, PolicyFeature] = {}
         for key, feature in self.input_features.items():
-            if feature.type is FeatureType.VISUAL and key.startswith(OBS_IMAGES):
-                kept[key] = feature
-            elif key == OBS_STATE:
+            if feature.type is FeatureType.VISUAL and key.startswith(OBS_IMAGES) or key == OBS_STATE:
                 kept[key] = feature
             elif key == WRENCH_KEY and self.uses_wrench:
                 kept[key] = PolicyFeature(type=FeatureType.ENV, shape=tuple(feature.shape))
@@ -216,15 +229,21 @@ class TorlReferenceConfig(PI05Config):
                 "for the pi0.5 baseline without wrench"
             )
         if WRENCH_KEY in kept and tuple(kept[WRENCH_KEY].shape) != (self.wrench_dim,):
-            raise ValueError(f"'{WRENCH_KEY}' must have shape ({self.wrench_dim},), got {kept[WRENCH_KEY].shape}")
+            raise ValueError(
+                f"'{WRENCH_KEY}' must have shape ({self.wrench_dim},), got {kept[WRENCH_KEY].shape}"
+            )
         action = self.output_features.get(ACTION)
         if action is not None and tuple(action.shape) != (STATE_DIM,):
-            raise ValueError(f"'{ACTION}' must have shape ({STATE_DIM},) (6 joints + gripper), got {action.shape}")
+            raise ValueError(
+                f"'{ACTION}' must have shape ({STATE_DIM},) (6 joints + gripper), got {action.shape}"
+            )
         state = kept.get(OBS_STATE)
         if state is not None and tuple(state.shape) != (STATE_DIM,):
             raise ValueError(f"'{OBS_STATE}' must have shape ({STATE_DIM},), got {state.shape}")
         if self.input_features and OBS_STATE not in kept:
-            raise ValueError(f"the dataset/env provides no '{OBS_STATE}' (needed for the prompt and delta actions)")
+            raise ValueError(
+                f"the dataset/env provides no '{OBS_STATE}' (needed for the prompt and delta actions)"
+            )
         self.input_features = kept
         super().validate_features()
 

@@ -27,14 +27,13 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812
-from torch import Tensor
-
 from lerobot.configs import NormalizationMode
 from lerobot.policies.common.flow_matching import euler_integrate
 from lerobot.policies.common.vla_utils import make_att_2d_masks, pad_vector, prepare_attention_masks_4d
 from lerobot.policies.pi05.modeling_pi05 import PI05Policy
 from lerobot.policies.pretrained import PreTrainedPolicy, T
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
+from torch import Tensor
 
 from lerobot_torl.data.processor_steps import (
     WRENCH_FUTURE_RESIDUAL,
@@ -45,9 +44,9 @@ from lerobot_torl.data.processor_steps import (
 from lerobot_torl.data.schema import PAD_NORMAL_INDICES
 from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history
 
-from .processor_torl_reference import check_dataset_fps  # also registers torl_tokenizer_processor for loading
 from .backbone import TorlBackbone, load_pretrained_backbone
 from .configuration_torl_reference import STATE_DIM, WRENCH_KEY, TorlReferenceConfig
+from .processor_torl_reference import check_dataset_fps  # also registers torl_tokenizer_processor for loading
 from .wrench_modules import WrenchGuidance
 
 logger = logging.getLogger(__name__)
@@ -81,8 +80,11 @@ def affine_from_stats(stats: dict | None, key: str, mode, dim: int) -> tuple[Ten
     nan = torch.full((dim,), float("nan"))
     if not stats or key not in stats:
         return nan, nan.clone()
-    entry = {k: torch.as_tensor(np.asarray(v), dtype=torch.float32).reshape(-1) for k, v in stats[key].items()
-             if k in ("mean", "std", "min", "max", "q01", "q99", "q10", "q90")}
+    entry = {
+        k: torch.as_tensor(np.asarray(v), dtype=torch.float32).reshape(-1)
+        for k, v in stats[key].items()
+        if k in ("mean", "std", "min", "max", "q01", "q99", "q10", "q90")
+    }
     mode = _mode(mode)
 
     def span(lo, hi):
@@ -101,7 +103,9 @@ def affine_from_stats(stats: dict | None, key: str, mode, dim: int) -> tuple[Ten
         if mode is NormalizationMode.QUANTILE10:
             return span("q10", "q90"), entry["q10"] + span("q10", "q90")
     except KeyError as exc:
-        raise KeyError(f"dataset stats for '{key}' lack '{exc.args[0]}' needed by {mode.value} normalisation") from None
+        raise KeyError(
+            f"dataset stats for '{key}' lack '{exc.args[0]}' needed by {mode.value} normalisation"
+        ) from None
     raise ValueError(f"unsupported normalisation mode {mode} for '{key}'")
 
 
@@ -134,7 +138,10 @@ class TorlReferencePolicy(PI05Policy):
             register_training_dataset(dataset_meta.root, dataset_meta.fps)
         logger.info(
             "torl_reference: backbone=%s fusion=%s tokenizer=%s joint_dim=%d wrench params=%d",
-            config.backbone, config.fusion, config.tokenizer, config.joint_dim,
+            config.backbone,
+            config.fusion,
+            config.tokenizer,
+            config.joint_dim,
             sum(p.numel() for p in self.guidance.parameters()) if self.guidance is not None else 0,
         )
         if config.pretrained_backbone and not config.pretrained_path:
@@ -161,8 +168,11 @@ class TorlReferencePolicy(PI05Policy):
 
     def _register_stats(self, stats: dict | None) -> None:
         mapping = self.config.normalization_mapping
-        for name, key, kind, dim in (("action", ACTION, "ACTION", STATE_DIM), ("state", OBS_STATE, "STATE", STATE_DIM),
-                                     ("wrench", WRENCH_KEY, "ENV", self.config.wrench_dim)):
+        for name, key, kind, dim in (
+            ("action", ACTION, "ACTION", STATE_DIM),
+            ("state", OBS_STATE, "STATE", STATE_DIM),
+            ("wrench", WRENCH_KEY, "ENV", self.config.wrench_dim),
+        ):
             scale, offset = affine_from_stats(stats, key, mapping.get(kind, NormalizationMode.IDENTITY), dim)
             self.register_buffer(f"{name}_scale", scale)
             self.register_buffer(f"{name}_offset", offset)
@@ -196,8 +206,9 @@ class TorlReferencePolicy(PI05Policy):
 
     def reset(self):
         super().reset()
-        self._wrench_buffer = WrenchHistoryBuffer(self.config.control_fps, self.config.wrench_history_len,
-                                                  self.config.wrench_history_window_s)
+        self._wrench_buffer = WrenchHistoryBuffer(
+            self.config.control_fps, self.config.wrench_history_len, self.config.wrench_history_window_s
+        )
         self._buffer_batch = None
 
     @staticmethod
@@ -216,14 +227,18 @@ class TorlReferencePolicy(PI05Policy):
             return
         wrench = self.current_wrench(batch).detach().cpu().numpy()
         if self._buffer_batch is not None and wrench.shape[0] != self._buffer_batch:
-            raise ValueError(f"batch size changed from {self._buffer_batch} to {wrench.shape[0]} without policy.reset()")
+            raise ValueError(
+                f"batch size changed from {self._buffer_batch} to {wrench.shape[0]} without policy.reset()"
+            )
         self._buffer_batch = wrench.shape[0]
         self._wrench_buffer.push(wrench)
 
     def wrench_window(self, batch: dict[str, Tensor]) -> Tensor:
         """The encoder input: centred history (B, J, 12) or, without the history token, w_t (B, 1, 12)."""
         if WRENCH_KEY not in batch:
-            raise KeyError(f"--policy.fusion={self.config.fusion} needs '{WRENCH_KEY}' in the batch; got {sorted(batch)}")
+            raise KeyError(
+                f"--policy.fusion={self.config.fusion} needs '{WRENCH_KEY}' in the batch; got {sorted(batch)}"
+            )
         if not self.config.history_token_effective:
             return self.current_wrench(batch).unsqueeze(1)
         if WRENCH_HISTORY in batch:
@@ -238,14 +253,20 @@ class TorlReferencePolicy(PI05Policy):
                 self.observe_wrench(batch)
             samples, _ = self._wrench_buffer.history()
             current = self.current_wrench(batch).detach().cpu().numpy()
-            history = torch.from_numpy(np.ascontiguousarray(centred_history(samples, current), dtype=np.float32))
+            history = torch.from_numpy(
+                np.ascontiguousarray(centred_history(samples, current), dtype=np.float32)
+            )
         device = batch[WRENCH_KEY].device
         if history.shape[1:] != (self.config.wrench_history_len, self.config.wrench_dim):
-            raise ValueError(f"'{WRENCH_HISTORY}' must be (B, {self.config.wrench_history_len}, "
-                             f"{self.config.wrench_dim}), got {tuple(history.shape)}")
+            raise ValueError(
+                f"'{WRENCH_HISTORY}' must be (B, {self.config.wrench_history_len}, "
+                f"{self.config.wrench_dim}), got {tuple(history.shape)}"
+            )
         return history.to(device)
 
-    def _guidance_velocity(self, prefix: Tensor, prefix_valid: Tensor, batch) -> tuple[Tensor | None, Tensor | None]:
+    def _guidance_velocity(
+        self, prefix: Tensor, prefix_valid: Tensor, batch
+    ) -> tuple[Tensor | None, Tensor | None]:
         """(G_t W_out^T padded to max_action_dim, z_tac) or (None, None) for fusion=none."""
         if self.guidance is None:
             return None, None
@@ -259,11 +280,15 @@ class TorlReferencePolicy(PI05Policy):
         parts = [self.to_delta(batch[ACTION].float(), batch[OBS_STATE].float())]
         if self.config.predict_future_wrench_effective:
             if WRENCH_FUTURE_RESIDUAL not in batch:
-                raise KeyError(f"training batch lacks '{WRENCH_FUTURE_RESIDUAL}' (the torl_wrench_windows step adds it)")
+                raise KeyError(
+                    f"training batch lacks '{WRENCH_FUTURE_RESIDUAL}' (the torl_wrench_windows step adds it)"
+                )
             residual = batch[WRENCH_FUTURE_RESIDUAL].float()
             if residual.shape[1] != self.config.chunk_size:
-                raise ValueError(f"'{WRENCH_FUTURE_RESIDUAL}' has horizon {residual.shape[1]}, chunk_size is "
-                                 f"{self.config.chunk_size}")
+                raise ValueError(
+                    f"'{WRENCH_FUTURE_RESIDUAL}' has horizon {residual.shape[1]}, chunk_size is "
+                    f"{self.config.chunk_size}"
+                )
             parts.append(residual)
         return pad_vector(torch.cat(parts, dim=-1), self.config.max_action_dim)
 
@@ -277,7 +302,10 @@ class TorlReferencePolicy(PI05Policy):
         model = self.model
         prefix_embs, prefix_pad, prefix_att = model.embed_prefix(images, img_masks, tokens, masks)
         suffix_embs, suffix_pad, suffix_att, adarms_cond = model.embed_suffix(x_t, time)
-        if model.paligemma_with_expert.paligemma.model.language_model.layers[0].self_attn.q_proj.weight.dtype == torch.bfloat16:
+        if (
+            model.paligemma_with_expert.paligemma.model.language_model.layers[0].self_attn.q_proj.weight.dtype
+            == torch.bfloat16
+        ):
             suffix_embs = suffix_embs.to(dtype=torch.bfloat16)
             prefix_embs = prefix_embs.to(dtype=torch.bfloat16)
         pad_masks = torch.cat([prefix_pad, suffix_pad], dim=1)
@@ -288,33 +316,53 @@ class TorlReferencePolicy(PI05Policy):
         def joint_pass(prefix_embs, suffix_embs, att_4d, position_ids, adarms_cond):
             # LeRobot's PI05Pytorch.forward discards the prefix output; the wrench fusion needs it.
             (prefix_out, suffix_out), _ = model.paligemma_with_expert.forward(
-                attention_mask=att_4d, position_ids=position_ids, past_key_values=None,
-                inputs_embeds=[prefix_embs, suffix_embs], use_cache=False, adarms_cond=[None, adarms_cond],
+                attention_mask=att_4d,
+                position_ids=position_ids,
+                past_key_values=None,
+                inputs_embeds=[prefix_embs, suffix_embs],
+                use_cache=False,
+                adarms_cond=[None, adarms_cond],
             )
             return prefix_out, suffix_out
 
-        prefix_out, suffix_out = model._apply_checkpoint(joint_pass, prefix_embs, suffix_embs, att_4d, position_ids,
-                                                         adarms_cond)
-        v_t = model.action_out_proj(suffix_out[:, -self.config.chunk_size:].to(torch.float32))
+        prefix_out, suffix_out = model._apply_checkpoint(
+            joint_pass, prefix_embs, suffix_embs, att_4d, position_ids, adarms_cond
+        )
+        v_t = model.action_out_proj(suffix_out[:, -self.config.chunk_size :].to(torch.float32))
         guidance_v, _ = self._guidance_velocity(prefix_out, prefix_pad, batch)
         if guidance_v is not None:
             v_t = v_t + guidance_v
         return F.mse_loss(u_t, v_t, reduction="none")
 
-    def forward(self, batch: dict[str, Tensor], reduction: str = "mean", noise: Tensor | None = None,
-                time: Tensor | None = None) -> tuple[Tensor, dict]:
+    def forward(
+        self,
+        batch: dict[str, Tensor],
+        reduction: str = "mean",
+        noise: Tensor | None = None,
+        time: Tensor | None = None,
+    ) -> tuple[Tensor, dict]:
         """L = masked mean action MSE + lambda_w * masked mean future-wrench MSE (paper App. A.3, docs/reference.md)."""
         x = self.joint_target(batch)
         noise = self.model.sample_noise(x.shape, x.device) if noise is None else noise
         time = self.model.sample_time(x.shape[0], x.device) if time is None else time
         losses = self.flow_losses(batch, x, noise, time)
-        action_valid = ~batch["action_is_pad"] if "action_is_pad" in batch else torch.ones(losses.shape[:2], dtype=torch.bool, device=x.device)
+        action_valid = (
+            ~batch["action_is_pad"]
+            if "action_is_pad" in batch
+            else torch.ones(losses.shape[:2], dtype=torch.bool, device=x.device)
+        )
         action_loss = _masked_mean(losses[..., :STATE_DIM], action_valid)
         per_sample = action_loss
         loss_dict = {"action_loss": action_loss.mean().item()}
         if self.config.predict_future_wrench_effective:
-            wrench_valid = ~batch[WRENCH_FUTURE_RESIDUAL_IS_PAD] if WRENCH_FUTURE_RESIDUAL_IS_PAD in batch else torch.ones_like(action_valid)
-            wrench_loss = _masked_mean(losses[..., STATE_DIM:STATE_DIM + self.config.wrench_dim], wrench_valid)
+            wrench_valid = (
+                ~batch[WRENCH_FUTURE_RESIDUAL_IS_PAD]
+                if WRENCH_FUTURE_RESIDUAL_IS_PAD in batch
+                else torch.ones_like(action_valid)
+            )
+            wrench_loss = _masked_mean(
+                losses[..., STATE_DIM : STATE_DIM + self.config.wrench_dim], wrench_valid
+            )
             per_sample = per_sample + self.config.lambda_w * wrench_loss
             loss_dict["wrench_loss"] = wrench_loss.mean().item()
         if self.guidance is not None and self.guidance.alpha is not None:
@@ -336,14 +384,18 @@ class TorlReferencePolicy(PI05Policy):
         position_ids = torch.cumsum(prefix_pad, dim=1) - 1
         pwe.paligemma.model.language_model.config._attn_implementation = "eager"  # noqa: SLF001 - as pi05 does
         (prefix_out, _), past_key_values = pwe.forward(
-            attention_mask=att_4d, position_ids=position_ids, past_key_values=None,
-            inputs_embeds=[prefix_embs, None], use_cache=True,
+            attention_mask=att_4d,
+            position_ids=position_ids,
+            past_key_values=None,
+            inputs_embeds=[prefix_embs, None],
+            use_cache=True,
         )
         return prefix_out, prefix_pad, past_key_values
 
     @torch.no_grad()
-    def reference_query(self, batch: dict[str, Tensor], noise: Tensor | None = None, token_encoder=None,
-                        **rtc_kwargs) -> ReferenceOutputs:
+    def reference_query(
+        self, batch: dict[str, Tensor], noise: Tensor | None = None, token_encoder=None, **rtc_kwargs
+    ) -> ReferenceOutputs:
         """One reference-model query: action chunk, future wrench and the features Stage II reuses.
 
         ``batch`` is a preprocessed batch (after the policy preprocessor). ``noise`` (B, H, max_action_dim)
@@ -355,17 +407,24 @@ class TorlReferencePolicy(PI05Policy):
         guidance_v, z_tac = self._guidance_velocity(prefix, valid, batch)
         bsize = prefix.shape[0]
         if noise is None:
-            noise = self.model.sample_noise((bsize, self.config.chunk_size, self.config.max_action_dim), prefix.device)
+            noise = self.model.sample_noise(
+                (bsize, self.config.chunk_size, self.config.max_action_dim), prefix.device
+            )
             noise = noise * self.config.inference_noise_scale
 
         def velocity(x_t, timestep):
-            v_t = self.model.denoise_step(prefix_pad_masks=valid, past_key_values=past_key_values, x_t=x_t,
-                                          timestep=timestep)
+            v_t = self.model.denoise_step(
+                prefix_pad_masks=valid, past_key_values=past_key_values, x_t=x_t, timestep=timestep
+            )
             return v_t if guidance_v is None else v_t + guidance_v
 
         x = euler_integrate(
-            velocity, noise, self.config.num_inference_steps, rtc_processor=self.rtc_processor,
-            rtc_enabled=self._rtc_enabled(), inference_delay=rtc_kwargs.get("inference_delay"),
+            velocity,
+            noise,
+            self.config.num_inference_steps,
+            rtc_processor=self.rtc_processor,
+            rtc_enabled=self._rtc_enabled(),
+            inference_delay=rtc_kwargs.get("inference_delay"),
             prev_chunk_left_over=rtc_kwargs.get("prev_chunk_left_over"),
             execution_horizon=rtc_kwargs.get("execution_horizon"),
         )
@@ -374,7 +433,7 @@ class TorlReferencePolicy(PI05Policy):
         residual_n = residual = future = None
         if self.config.predict_future_wrench_effective:
             self._check_stats("wrench")
-            residual_n = x[..., STATE_DIM:STATE_DIM + self.config.wrench_dim]
+            residual_n = x[..., STATE_DIM : STATE_DIM + self.config.wrench_dim]
             residual = residual_n * self.wrench_scale
             current = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
             future = current[:, None] + residual
@@ -382,9 +441,16 @@ class TorlReferencePolicy(PI05Policy):
         pooled = ((prefix * mask).sum(1) / mask.sum(1).clamp(min=1)).float()
         z_vla = token_encoder.encode(prefix.float(), valid) if token_encoder is not None else None
         return ReferenceOutputs(
-            actions=actions, actions_absolute=actions_abs, wrench_residual=residual, wrench_future=future,
-            wrench_residual_normalised=residual_n, prefix_hidden=prefix.float(), prefix_valid=valid,
-            prefix_pooled=pooled, wrench_token=None if z_tac is None else z_tac.squeeze(1), z_vla=z_vla,
+            actions=actions,
+            actions_absolute=actions_abs,
+            wrench_residual=residual,
+            wrench_future=future,
+            wrench_residual_normalised=residual_n,
+            prefix_hidden=prefix.float(),
+            prefix_valid=valid,
+            prefix_pooled=pooled,
+            wrench_token=None if z_tac is None else z_tac.squeeze(1),
+            z_vla=z_vla,
         )
 
     @torch.no_grad()
@@ -393,14 +459,18 @@ class TorlReferencePolicy(PI05Policy):
         return self.reference_query(batch, noise=noise, **kwargs).actions
 
     @torch.no_grad()
-    def predict_future_wrench(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> dict[str, Tensor]:
+    def predict_future_wrench(
+        self, batch: dict[str, Tensor], noise: Tensor | None = None
+    ) -> dict[str, Tensor]:
         """Predicted future wrench for the H steps: {"absolute": (B, H, 12), "residual": (B, H, 12)} in N / N·m.
 
         Raises for variants that do not predict it (fusion=none/forcevla, predict_future_wrench=false).
         """
         if not self.config.predict_future_wrench_effective:
-            raise ValueError(f"fusion={self.config.fusion} predict_future_wrench={self.config.predict_future_wrench} "
-                             "does not predict future wrench")
+            raise ValueError(
+                f"fusion={self.config.fusion} predict_future_wrench={self.config.predict_future_wrench} "
+                "does not predict future wrench"
+            )
         query = self.reference_query(batch, noise=noise)
         return {"absolute": query.wrench_future, "residual": query.wrench_residual}
 
@@ -417,7 +487,9 @@ class TorlReferencePolicy(PI05Policy):
         if steps is None or len(self._action_queue) == 0 or WRENCH_KEY not in batch:
             return False
         executed = self.config.n_action_steps - len(self._action_queue)
-        return executed >= steps and bool((self.pad_normal_force(batch) > self.config.contact_force_threshold).any())
+        return executed >= steps and bool(
+            (self.pad_normal_force(batch) > self.config.contact_force_threshold).any()
+        )
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor]) -> Tensor:
@@ -432,10 +504,13 @@ class TorlReferencePolicy(PI05Policy):
     # --- loading --------------------------------------------------------------------------------------------
 
     @classmethod
-    def from_pretrained(cls: builtins.type[T], pretrained_name_or_path: str | Path, *, strict: bool = True,
-                        **kwargs) -> T:
+    def from_pretrained(
+        cls: builtins.type[T], pretrained_name_or_path: str | Path, *, strict: bool = True, **kwargs
+    ) -> T:
         """LeRobot's generic loader, strict by default (our checkpoints hold exactly our keys)."""
-        return PreTrainedPolicy.from_pretrained.__func__(cls, pretrained_name_or_path, strict=strict, **kwargs)
+        return PreTrainedPolicy.from_pretrained.__func__(
+            cls, pretrained_name_or_path, strict=strict, **kwargs
+        )
 
 
 def _masked_mean(losses: Tensor, valid: Tensor) -> Tensor:

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import torch
-
 from lerobot.policies.pi05.processor_pi05 import Pi05PrepareStateTokenizerProcessorStep
 from lerobot.processor import (
     PolicyAction,
@@ -27,7 +26,9 @@ from lerobot.processor import (
 
 from lerobot_torl.data.processor_steps import WrenchWindowsProcessorStep, wrench_std_from_stats
 
-if TYPE_CHECKING:  # annotation only: lerobot_torl.registry may import this while the config module initialises
+if (
+    TYPE_CHECKING
+):  # annotation only: lerobot_torl.registry may import this while the config module initialises
     from .configuration_torl_reference import TorlReferenceConfig
 
 logger = logging.getLogger(__name__)
@@ -94,22 +95,29 @@ class TorlTokenizerProcessorStep(TokenizerProcessorStep):
 
 def check_dataset_fps(fps: float, config: TorlReferenceConfig) -> None:
     if abs(float(fps) - config.control_fps) > 1e-6:
-        raise ValueError(f"dataset fps {fps} != --policy.control_fps={config.control_fps}; the deployment "
-                         "wrench history would not match the training one")
+        raise ValueError(
+            f"dataset fps {fps} != --policy.control_fps={config.control_fps}; the deployment "
+            "wrench history would not match the training one"
+        )
 
 
 def make_torl_reference_pre_post_processors(
     config: TorlReferenceConfig,
     dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
     dataset_meta: Any | None = None,
-) -> tuple[PolicyProcessorPipeline[dict[str, Any], dict[str, Any]], PolicyProcessorPipeline[PolicyAction, PolicyAction]]:
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
     steps = make_default_policy_processor_steps(config, dataset_stats)
     input_steps: list[ProcessorStep] = [steps.rename_observations, steps.add_batch_dim]
     if config.uses_wrench:
         # lerobot-train passes dataset_meta only to reward models; make_policy leaves it on the config. The
         # policy itself registers that dataset as the wrench windows' source (it also sees it when the processors
         # come from a checkpoint's JSON and this factory never runs).
-        dataset_meta = dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
+        dataset_meta = (
+            dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
+        )
         if dataset_meta is not None:
             check_dataset_fps(dataset_meta.fps, config)
         input_steps.append(

@@ -40,22 +40,29 @@ class VLATokenEncoder(nn.Module):
         self.in_proj = nn.Linear(c.d_vl, c.d_model)
         self.special_token = nn.Parameter(torch.randn(c.d_model) * 0.02)
         self.positions = nn.Parameter(torch.randn(c.max_len + 1, c.d_model) * 0.02)
-        layer = nn.TransformerEncoderLayer(c.d_model, c.num_heads, 4 * c.d_model, dropout=0.0, batch_first=True,
-                                           norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            c.d_model, c.num_heads, 4 * c.d_model, dropout=0.0, batch_first=True, norm_first=True
+        )
         self.encoder = nn.TransformerEncoder(layer, c.num_layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(c.d_model)
         self.out_proj = nn.Linear(c.d_model, c.d_vl)
         # Decoder (training only): P_hat[i] = MLP(z_vla + q_i), q_i learned position queries.
         self.decoder_queries = nn.Parameter(torch.randn(c.max_len, c.d_vl) * 0.02)
-        self.decoder = nn.Sequential(nn.LayerNorm(c.d_vl), nn.Linear(c.d_vl, c.decoder_hidden), nn.GELU(),
-                                     nn.Linear(c.decoder_hidden, c.d_vl))
+        self.decoder = nn.Sequential(
+            nn.LayerNorm(c.d_vl),
+            nn.Linear(c.d_vl, c.decoder_hidden),
+            nn.GELU(),
+            nn.Linear(c.decoder_hidden, c.d_vl),
+        )
 
     def encode(self, prefix: Tensor, valid: Tensor) -> Tensor:
         """z_vla (B, d_vl) from final prefix hidden states (B, N, d_vl) and their valid mask (B, N)."""
         bsize, length, _ = prefix.shape
         if length != self.config.max_len:
-            raise ValueError(f"prefix length {length} != token encoder max_len {self.config.max_len} (trained for "
-                             "another camera count or tokenizer_max_length)")
+            raise ValueError(
+                f"prefix length {length} != token encoder max_len {self.config.max_len} (trained for "
+                "another camera count or tokenizer_max_length)"
+            )
         tokens = torch.cat([self.in_proj(prefix.float()), self.special_token.expand(bsize, 1, -1)], dim=1)
         tokens = tokens + self.positions.unsqueeze(0)
         keep = torch.cat([valid, torch.ones_like(valid[:, :1])], dim=1)
@@ -84,7 +91,10 @@ class VLATokenEncoder(nn.Module):
         directory = Path(directory)
         with staged_output(directory, overwrite=True) as staging:
             staging.mkdir()
-            save_file({k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}, str(staging / WEIGHTS_FILE))
+            save_file(
+                {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()},
+                str(staging / WEIGHTS_FILE),
+            )
             (staging / CONFIG_FILE).write_text(json.dumps(asdict(self.config), indent=2) + "\n")
         return directory
 

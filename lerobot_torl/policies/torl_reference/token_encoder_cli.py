@@ -48,13 +48,21 @@ class TokenEncoderTrainConfig:
 
     def __post_init__(self) -> None:
         if not (Path(self.policy.path) / "config.json").is_file():
-            raise ConfigError(f"--policy.path={self.policy.path!r}: no config.json (expected a pretrained_model directory)")
+            raise ConfigError(
+                f"--policy.path={self.policy.path!r}: no config.json (expected a pretrained_model directory)"
+            )
         if not (Path(self.dataset.root) / "meta" / "info.json").is_file():
-            raise ConfigError(f"--dataset.root={self.dataset.root!r}: no meta/info.json (not a LeRobot dataset)")
+            raise ConfigError(
+                f"--dataset.root={self.dataset.root!r}: no meta/info.json (not a LeRobot dataset)"
+            )
         if not self.output_dir:
             raise ConfigError("--output_dir is required (where the token encoder is written)")
-        for flag, value in (("--steps", self.steps), ("--batch_size", self.batch_size), ("--d_model", self.d_model),
-                            ("--num_layers", self.num_layers)):
+        for flag, value in (
+            ("--steps", self.steps),
+            ("--batch_size", self.batch_size),
+            ("--d_model", self.d_model),
+            ("--num_layers", self.num_layers),
+        ):
             check_range(flag, value, low=1)
         check_range("--lr", self.lr, low=0.0, low_open=True)
         check_range("--num_workers", self.num_workers, low=0)
@@ -62,12 +70,11 @@ class TokenEncoderTrainConfig:
 
 def train(args: TokenEncoderTrainConfig) -> Path:
     import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import make_pre_post_processors
     from tqdm import tqdm
 
     import lerobot_policy_torl  # noqa: F401 - registers the policy and processor steps
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.policies.factory import make_pre_post_processors
-
     from lerobot_torl.data.processor_steps import register_training_dataset
 
     from .modeling_torl_reference import TorlReferencePolicy
@@ -82,14 +89,20 @@ def train(args: TokenEncoderTrainConfig) -> Path:
     for p in policy.parameters():
         p.requires_grad_(False)
     policy.eval()
-    preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(args.policy.path),
-                                               preprocessor_overrides={"device_processor": {"device": str(device)}})
+    preprocessor, _ = make_pre_post_processors(
+        policy.config,
+        pretrained_path=str(args.policy.path),
+        preprocessor_overrides={"device_processor": {"device": str(device)}},
+    )
     dataset = LeRobotDataset(args.dataset.repo_id, root=args.dataset.root)
     register_training_dataset(args.dataset.root, dataset.meta.fps)  # the batches' wrench windows come from it
-    loader = torch.utils.data.DataLoader(dataset, batch_size=args.batch_size, shuffle=True, drop_last=True,
-                                         num_workers=args.num_workers)
+    loader = torch.utils.data.DataLoader(
+        dataset, batch_size=args.batch_size, shuffle=True, drop_last=True, num_workers=args.num_workers
+    )
     if len(loader) == 0:
-        raise SystemExit(f"torl-token-encoder: error: --batch_size={args.batch_size} exceeds the dataset's {len(dataset)} frames")
+        raise SystemExit(
+            f"torl-token-encoder: error: --batch_size={args.batch_size} exceeds the dataset's {len(dataset)} frames"
+        )
 
     def prefix_of(raw):
         with torch.no_grad():
@@ -99,8 +112,11 @@ def train(args: TokenEncoderTrainConfig) -> Path:
 
     first = next(iter(loader))
     prefix, valid = prefix_of(first)
-    encoder = VLATokenEncoder(TokenEncoderConfig(d_vl=prefix.shape[-1], max_len=prefix.shape[1],
-                                                 d_model=args.d_model, num_layers=args.num_layers)).to(device)
+    encoder = VLATokenEncoder(
+        TokenEncoderConfig(
+            d_vl=prefix.shape[-1], max_len=prefix.shape[1], d_model=args.d_model, num_layers=args.num_layers
+        )
+    ).to(device)
     optimizer = torch.optim.AdamW(encoder.parameters(), lr=args.lr)
     step, losses = 0, []
     bar = tqdm(total=args.steps, desc="token encoder", unit="step")
@@ -129,7 +145,9 @@ def train(args: TokenEncoderTrainConfig) -> Path:
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     # A bad flag is one "error:" line and exit 2, before anything is read (config_errors.ConfigError).
-    command, cfg = parse_command_or_exit(TokenEncoderTrainConfig, COMMANDS, args=argv, prog="torl-token-encoder")
+    command, cfg = parse_command_or_exit(
+        TokenEncoderTrainConfig, COMMANDS, args=argv, prog="torl-token-encoder"
+    )
     if command == "train":
         train(cfg)
     return 0

@@ -16,14 +16,18 @@ class WrenchHistoryEncoder(nn.Module):
         super().__init__()
         self.num_samples = num_samples
         self.net = nn.Sequential(
-            nn.Linear(num_samples * wrench_dim, hidden), nn.GELU(),
-            nn.Linear(hidden, hidden), nn.GELU(),
+            nn.Linear(num_samples * wrench_dim, hidden),
+            nn.GELU(),
+            nn.Linear(hidden, hidden),
+            nn.GELU(),
             nn.Linear(hidden, d_vl),
         )
 
     def forward(self, window: Tensor) -> Tensor:
         if window.shape[1] != self.num_samples:
-            raise ValueError(f"wrench window has {window.shape[1]} samples, encoder expects {self.num_samples}")
+            raise ValueError(
+                f"wrench window has {window.shape[1]} samples, encoder expects {self.num_samples}"
+            )
         return self.net(window.flatten(1)).unsqueeze(1)
 
 
@@ -35,7 +39,9 @@ class LateFusionBlock(nn.Module):
         self.norm_attn = nn.LayerNorm(d_vl)
         self.attn = nn.MultiheadAttention(d_vl, num_heads, batch_first=True)
         self.norm_mlp = nn.LayerNorm(d_vl)
-        self.mlp = nn.Sequential(nn.Linear(d_vl, mlp_ratio * d_vl), nn.GELU(), nn.Linear(mlp_ratio * d_vl, d_vl))
+        self.mlp = nn.Sequential(
+            nn.Linear(d_vl, mlp_ratio * d_vl), nn.GELU(), nn.Linear(mlp_ratio * d_vl, d_vl)
+        )
 
     def forward(self, tokens: Tensor, valid: Tensor) -> Tensor:
         x = self.norm_attn(tokens)
@@ -112,7 +118,9 @@ class TokenToHorizon(nn.Module):
     def __init__(self, d_vl: int, d_ae: int, horizon: int, zero_init: bool = False):
         super().__init__()
         self.proj = nn.Linear(d_vl, d_ae)
-        self.horizon_embed = nn.Parameter(torch.zeros(horizon, d_ae) if zero_init else torch.randn(horizon, d_ae) * 0.02)
+        self.horizon_embed = nn.Parameter(
+            torch.zeros(horizon, d_ae) if zero_init else torch.randn(horizon, d_ae) * 0.02
+        )
         if zero_init:
             nn.init.zeros_(self.proj.weight)
             nn.init.zeros_(self.proj.bias)
@@ -134,7 +142,9 @@ class WrenchGuidance(nn.Module):
         super().__init__()
         self.config = config
         num_samples = config.wrench_history_len if config.history_token_effective else 1
-        self.encoder = WrenchHistoryEncoder(num_samples, config.wrench_dim, config.wrench_encoder_hidden, d_vl)
+        self.encoder = WrenchHistoryEncoder(
+            num_samples, config.wrench_dim, config.wrench_encoder_hidden, d_vl
+        )
         self.fusion = self.moe = self.horizon = self.bypass = None
         self.alpha = None
         if config.late_fusion_effective:

@@ -35,10 +35,24 @@ import draccus  # noqa: E402
 from lerobot.robots import RobotConfig  # noqa: E402
 from lerobot.teleoperators import TeleoperatorConfig  # noqa: E402
 
-from lerobot_torl.config_errors import ConfigError, check_choice, check_dir, check_dir_or_repo, check_range, parse_or_exit  # noqa: E402
+from lerobot_torl.config_errors import (
+    ConfigError,
+    check_choice,
+    check_dir,
+    check_dir_or_repo,
+    check_range,
+    parse_or_exit,
+)  # noqa: E402
 from lerobot_torl.data.io import atomic_write_text  # noqa: E402
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS, FPS  # noqa: E402
-from lerobot_torl.rl.config import REFINED_STAGES, VARIANTS, ContextDims, LearnerConfig, ScheduleConfig, load_refiner_config  # noqa: E402
+from lerobot_torl.rl.config import (
+    REFINED_STAGES,
+    VARIANTS,
+    ContextDims,
+    LearnerConfig,
+    ScheduleConfig,
+    load_refiner_config,
+)  # noqa: E402
 
 
 @dataclass
@@ -77,7 +91,9 @@ class ToyLatchEnvConfig(OnlineEnvConfig):
 class LatchboxEnvConfig(OnlineEnvConfig):
     """The MuJoCo sim twin (lerobot_torl.envs) with its scripted supervisor as the human."""
 
-    reference_path: str | None = None  # trained torl_reference checkpoint; None = the scripted stand-in reference
+    reference_path: str | None = (
+        None  # trained torl_reference checkpoint; None = the scripted stand-in reference
+    )
     token_encoder_path: str | None = None  # frozen z_vla token encoder trained for that reference
     z_vla_dim: int | None = None  # None: the token encoder's width (with reference_path), else 64
     task: str = "latch"
@@ -102,8 +118,10 @@ class LatchboxEnvConfig(OnlineEnvConfig):
 
             check_choice("--env.routing", self.routing, ROUTINGS)
             if (self.routing == "estimator") != (self.estimator_path is not None):
-                raise ConfigError("--env.routing=estimator needs --env.estimator_path=<torl-stage output>, and "
-                                  "--env.routing=ground_truth takes no --env.estimator_path")
+                raise ConfigError(
+                    "--env.routing=estimator needs --env.estimator_path=<torl-stage output>, and "
+                    "--env.routing=ground_truth takes no --env.estimator_path"
+                )
         check_range("--env.z_vla_dim", self.z_vla_dim, low=1, allow_none=True)
         check_choice("--env.task", self.task, TASK_IDS)
         check_range("--env.image_height", self.image_height, low=16)
@@ -133,10 +151,14 @@ class TorlOnlineConfig:
     # estimator + route gate. None: estimator with --estimator_path, else episode.
     stage_window: str | None = None
     estimator_path: str | None = None  # robot: a torl-stage output directory
-    stage_labels: list[str] = field(default_factory=lambda: list(DEFAULT_STAGE_LABELS))  # number key i -> label i
+    stage_labels: list[str] = field(
+        default_factory=lambda: list(DEFAULT_STAGE_LABELS)
+    )  # number key i -> label i
     fps: int = FPS  # robot control rate
     episode_time_s: float = 30.0  # robot: episode time limit (truncated, bootstrapped)
-    operator_reset: bool = True  # robot: each episode starts after the operator took control and handed it back
+    operator_reset: bool = (
+        True  # robot: each episode starts after the operator took control and handed it back
+    )
     tare_s: float = 0.0  # robot: tare the pads for this long after connecting (nothing may touch them)
     stage: str = "latch_lock"
     variant: str = "torl"  # torl | rlt | no_wrench_context | no_ic_critic
@@ -170,17 +192,30 @@ class TorlOnlineConfig:
             raise ConfigError(f"--variant={self.variant!r} is not one of {list(VARIANTS)}")
         on_robot = self.robot is not None or self.teleop is not None
         if self.env is not None and on_robot:
-            raise ConfigError("give either --env.type=... (sim) or --robot.type=... with --teleop.type=... (real robot), not both")
+            raise ConfigError(
+                "give either --env.type=... (sim) or --robot.type=... with --teleop.type=... (real robot), not both"
+            )
         if self.env is None and not on_robot:
-            raise ConfigError("nothing to run on: give --env.type=toy_latch|torl_latchbox, or --robot.type=piper_pika "
-                             "with --teleop.type=piper_pika_teleop")
+            raise ConfigError(
+                "nothing to run on: give --env.type=toy_latch|torl_latchbox, or --robot.type=piper_pika "
+                "with --teleop.type=piper_pika_teleop"
+            )
         if on_robot and (self.robot is None or self.teleop is None):
-            raise ConfigError("on a real robot torl-online needs both --robot.type=... and --teleop.type=... (the teleoperator is the human)")
+            raise ConfigError(
+                "on a real robot torl-online needs both --robot.type=... and --teleop.type=... (the teleoperator is the human)"
+            )
         if on_robot and self.wait_for_learner:
-            raise ConfigError("--wait_for_learner=true is for the sim only: on a robot the collector must never stall the control loop")
-        if self.env is not None and any(v is not None for v in (self.reference_path, self.token_encoder_path, self.estimator_path, self.stage_window)):
-            raise ConfigError("--reference_path/--token_encoder_path/--estimator_path/--stage_window are robot flags; with --env "
-                             "use --env.reference_path/--env.token_encoder_path")
+            raise ConfigError(
+                "--wait_for_learner=true is for the sim only: on a robot the collector must never stall the control loop"
+            )
+        if self.env is not None and any(
+            v is not None
+            for v in (self.reference_path, self.token_encoder_path, self.estimator_path, self.stage_window)
+        ):
+            raise ConfigError(
+                "--reference_path/--token_encoder_path/--estimator_path/--stage_window are robot flags; with --env "
+                "use --env.reference_path/--env.token_encoder_path"
+            )
         if isinstance(self.env, LatchboxEnvConfig) and self.env.resolved_routing() is None:
             # Checked here, not in LatchboxEnvConfig, so the config stays constructible in code; build() checks again.
             from lerobot_torl.rl.stage.routing import ROUTING_REQUIRED
@@ -223,12 +258,25 @@ def run(cfg: TorlOnlineConfig) -> dict:
         torch.set_num_threads(cfg.torch_threads)
     out = Path(cfg.output_dir)
     if cfg.eval_only and not (out / "checkpoints").is_dir():
-        raise FileNotFoundError(f"--eval_only=true needs a finished run in --output_dir={out} (no checkpoints/ there)")
+        raise FileNotFoundError(
+            f"--eval_only=true needs a finished run in --output_dir={out} (no checkpoints/ there)"
+        )
     refiner = load_refiner_config(cfg.stage, cfg.refiner_config, variant=cfg.variant)
     env, reference, dims = cfg.build()
     try:
         refiner = dataclasses.replace(refiner, dims=dims)
-        runner = OnlineRunner(env, reference, refiner, cfg.learner, cfg.schedule, cfg.output_dir, seed=cfg.seed, device=cfg.device, resume=cfg.resume or cfg.eval_only, wait_for_learner=cfg.wait_for_learner)
+        runner = OnlineRunner(
+            env,
+            reference,
+            refiner,
+            cfg.learner,
+            cfg.schedule,
+            cfg.output_dir,
+            seed=cfg.seed,
+            device=cfg.device,
+            resume=cfg.resume or cfg.eval_only,
+            wait_for_learner=cfg.wait_for_learner,
+        )
         if cfg.mode != "single":
             from lerobot_torl.rl.online.remote import run_actor, serve_learner
 
@@ -236,12 +284,24 @@ def run(cfg: TorlOnlineConfig) -> dict:
                 serve_learner(runner, cfg.learner_port)
             else:
                 run_actor(runner, f"{cfg.learner_host}:{cfg.learner_port}")
-            summary = {"mode": cfg.mode, "variant": cfg.variant, "learner_steps": runner.learner.step_count, "online_chunks": runner.online_chunks(), "warmup_chunks": runner.warmup_chunks()}
+            summary = {
+                "mode": cfg.mode,
+                "variant": cfg.variant,
+                "learner_steps": runner.learner.step_count,
+                "online_chunks": runner.online_chunks(),
+                "warmup_chunks": runner.warmup_chunks(),
+            }
             print(json.dumps(summary))
             return summary
         if not cfg.eval_only:
             runner.train()
-        summary = {"variant": cfg.variant, "stage": cfg.stage, "learner_steps": runner.learner.step_count, "online_chunks": runner.online_chunks(), "warmup_chunks": runner.warmup_chunks()}
+        summary = {
+            "variant": cfg.variant,
+            "stage": cfg.stage,
+            "learner_steps": runner.learner.step_count,
+            "online_chunks": runner.online_chunks(),
+            "warmup_chunks": runner.warmup_chunks(),
+        }
         if cfg.eval_episodes:
             summary["reference_eval"] = runner.evaluate(cfg.eval_episodes, use_actor=False)
             summary["refiner_eval"] = runner.evaluate(cfg.eval_episodes, use_actor=True)

@@ -16,7 +16,21 @@ from lerobot_torl.figures import save_figure
 
 EPISODE_LOG = "episodes.csv"
 TRAINING_PHASES = ("warmup", "online")
-EPISODE_COLUMNS = ("episode", "phase", "learner_step", "actor_version", "chunks", "steps", "human_steps", "human_step_ratio", "interventions", "intervention_free", "success", "wall_s", "failure")
+EPISODE_COLUMNS = (
+    "episode",
+    "phase",
+    "learner_step",
+    "actor_version",
+    "chunks",
+    "steps",
+    "human_steps",
+    "human_step_ratio",
+    "interventions",
+    "intervention_free",
+    "success",
+    "wall_s",
+    "failure",
+)
 
 
 @dataclass
@@ -54,11 +68,28 @@ def _stats_from_csv(row: dict[str, str]) -> EpisodeStats:
     kwargs: dict = {}
     for k in EPISODE_COLUMNS:
         v = row[k]
-        kwargs[k] = int(v) if k in ints else float(v) if k in floats else (v == "True") if k in ("intervention_free", "success") else v
+        kwargs[k] = (
+            int(v)
+            if k in ints
+            else float(v)
+            if k in floats
+            else (v == "True")
+            if k in ("intervention_free", "success")
+            else v
+        )
     return EpisodeStats(**kwargs)
 
 
-def plot_learning_curve(stats: list[EpisodeStats], path: str | Path, window: int = 20, title: str = "") -> Path:
+def _rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean over each full window of ``window`` episodes; the values themselves while there are fewer."""
+    if len(values) < window:
+        return np.asarray(values, float)
+    return np.convolve(values, np.ones(window) / window, mode="valid")
+
+
+def plot_learning_curve(
+    stats: list[EpisodeStats], path: str | Path, window: int = 20, title: str = ""
+) -> Path:
     """Rolling success rate and human-controlled step ratio over training episodes."""
     import matplotlib
 
@@ -67,7 +98,6 @@ def plot_learning_curve(stats: list[EpisodeStats], path: str | Path, window: int
 
     train = [s for s in stats if s.phase in TRAINING_PHASES]
     x = np.arange(len(train))
-    roll = lambda v: np.convolve(v, np.ones(window) / window, mode="valid") if len(v) >= window else np.asarray(v, float)  # noqa: E731
     fig, ax = plt.subplots(1, 4, figsize=(18, 3.5))
     panels = (
         (ax[0], "success", "success rate"),
@@ -76,8 +106,8 @@ def plot_learning_curve(stats: list[EpisodeStats], path: str | Path, window: int
         (ax[3], "intervention_free", "intervention-free episodes"),
     )
     for a, key, label in panels:
-        v = np.array([float(getattr(s, key)) for s in train])
-        a.plot(x[len(x) - len(roll(v)) :], roll(v))
+        rolled = _rolling_mean(np.array([float(getattr(s, key)) for s in train]), window)
+        a.plot(x[len(x) - len(rolled) :], rolled)
         warm = sum(s.phase == "warmup" for s in train)
         a.axvline(warm, color="grey", linestyle="--", linewidth=0.8)
         a.set_xlabel("training episode (dashed: end of warmup)")
@@ -95,8 +125,10 @@ def read_episode_log(run_dir: str | Path) -> list[EpisodeStats]:
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames != list(EPISODE_COLUMNS):
-            raise ValueError(f"{path}: columns {reader.fieldnames}, expected {list(EPISODE_COLUMNS)} "
-                             "(a log written by another version of torl-online)")
+            raise ValueError(
+                f"{path}: columns {reader.fieldnames}, expected {list(EPISODE_COLUMNS)} "
+                "(a log written by another version of torl-online)"
+            )
         return [_stats_from_csv(row) for row in reader]
 
 
@@ -111,9 +143,8 @@ def plot_comparison(runs: dict[str, str | Path], path: str | Path, window: int =
     for name, run_dir in runs.items():
         train = [s for s in read_episode_log(run_dir) if s.phase in TRAINING_PHASES]
         for a, key in ((ax[0], "success"), (ax[1], "human_step_ratio")):
-            v = np.array([float(getattr(s, key)) for s in train])
-            r = np.convolve(v, np.ones(window) / window, mode="valid") if len(v) >= window else v
-            a.plot(np.arange(len(v) - len(r), len(v)), r, label=name)
+            rolled = _rolling_mean(np.array([float(getattr(s, key)) for s in train]), window)
+            a.plot(np.arange(len(train) - len(rolled), len(train)), rolled, label=name)
     ax[0].set_ylabel(f"success rate (rolling {window})")
     ax[1].set_ylabel(f"human-controlled step ratio (rolling {window})")
     for a in ax:

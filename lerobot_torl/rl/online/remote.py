@@ -23,9 +23,9 @@ from safetensors.numpy import save as save_numpy
 from safetensors.torch import load as load_torch
 from safetensors.torch import save as save_torch
 
-from lerobot_torl.rl.refiner.context import CONTEXT_FIELDS, ReferenceQuery
 from lerobot_torl.rl.online.episode_log import EpisodeStats
 from lerobot_torl.rl.online.runner import OnlineRunner
+from lerobot_torl.rl.refiner.context import CONTEXT_FIELDS, ReferenceQuery
 from lerobot_torl.rl.refiner.replay import ChunkRecord
 
 logger = logging.getLogger(__name__)
@@ -35,10 +35,22 @@ WIRE_FORMAT = "torl-chunks-1"
 def _transport():
     try:
         from lerobot.transport import services_pb2, services_pb2_grpc
-        from lerobot.transport.utils import grpc_channel_options, receive_bytes_in_chunks, send_bytes_in_chunks
+        from lerobot.transport.utils import (
+            grpc_channel_options,
+            receive_bytes_in_chunks,
+            send_bytes_in_chunks,
+        )
     except ImportError as exc:
-        raise ImportError(f"the two-process mode needs LeRobot's gRPC transport: pip install 'lerobot[grpcio-dep]' ({exc})") from exc
-    return services_pb2, services_pb2_grpc, grpc_channel_options, receive_bytes_in_chunks, send_bytes_in_chunks
+        raise ImportError(
+            f"the two-process mode needs LeRobot's gRPC transport: pip install 'lerobot[grpcio-dep]' ({exc})"
+        ) from exc
+    return (
+        services_pb2,
+        services_pb2_grpc,
+        grpc_channel_options,
+        receive_bytes_in_chunks,
+        send_bytes_in_chunks,
+    )
 
 
 def encode_episode(runner: OnlineRunner, episode: int) -> bytes:
@@ -77,15 +89,24 @@ def decode_episode(blob: bytes, episode: int) -> list[ChunkRecord]:
 
 def encode_parameters(runner: OnlineRunner, state: dict, version: int) -> bytes:
     tensors = {f"actor.{k}": v.contiguous() for k, v in state.items()}
-    tensors.update({f"normalizer.{k}": v.detach().cpu().contiguous() for k, v in runner.learner.normalizer.state_dict().items()})
+    tensors.update(
+        {
+            f"normalizer.{k}": v.detach().cpu().contiguous()
+            for k, v in runner.learner.normalizer.state_dict().items()
+        }
+    )
     return save_torch(tensors, metadata={"format": WIRE_FORMAT, "version": str(version)})
 
 
 def apply_parameters(runner: OnlineRunner, blob: bytes) -> int:
     tensors = load_torch(blob)
     version = int(_metadata(blob)["version"])
-    runner.snapshot.normalizer.load_state_dict({k[len("normalizer.") :]: v for k, v in tensors.items() if k.startswith("normalizer.")})
-    runner.snapshot.publish_state({k[len("actor.") :]: v for k, v in tensors.items() if k.startswith("actor.")}, version)
+    runner.snapshot.normalizer.load_state_dict(
+        {k[len("normalizer.") :]: v for k, v in tensors.items() if k.startswith("normalizer.")}
+    )
+    runner.snapshot.publish_state(
+        {k[len("actor.") :]: v for k, v in tensors.items() if k.startswith("actor.")}, version
+    )
     return version
 
 
@@ -113,7 +134,9 @@ def serve_learner(runner: OnlineRunner, port: int, *, actor_timeout_s: float = 3
                 episode = runner.replay.next_episode_index
                 for record in decode_episode(blob, episode):
                     runner.replay.add(record)
-                runner.replay.end_episode(episode)  # a whole episode arrives: one that ended outside the window too
+                runner.replay.end_episode(
+                    episode
+                )  # a whole episode arrives: one that ended outside the window too
                 runner.replay.flush()
                 with runner.data_ready:
                     runner.data_ready.notify_all()
@@ -133,7 +156,9 @@ def serve_learner(runner: OnlineRunner, port: int, *, actor_timeout_s: float = 3
             while not shutdown.is_set() and context.is_active():
                 latest = runner.snapshot.latest()
                 if latest is not None and latest[1] != sent:
-                    yield from send(encode_parameters(runner, *latest), pb2.Parameters, "[learner] parameters")
+                    yield from send(
+                        encode_parameters(runner, *latest), pb2.Parameters, "[learner] parameters"
+                    )
                     sent = latest[1]
                 elif finished.is_set():
                     return
@@ -195,7 +220,10 @@ def run_actor(runner: OnlineRunner, address: str, *, connect_timeout_s: float = 
             apply_parameters(runner, blob)
             first_snapshot.set()
 
-    threads = [threading.Thread(target=receive_parameters, daemon=True), threading.Thread(target=apply_loop, daemon=True)]
+    threads = [
+        threading.Thread(target=receive_parameters, daemon=True),
+        threading.Thread(target=apply_loop, daemon=True),
+    ]
     for t in threads:
         t.start()
 
@@ -205,8 +233,12 @@ def run_actor(runner: OnlineRunner, address: str, *, connect_timeout_s: float = 
         nonlocal idle
         idle = runner._check_window_opens(stats, idle)  # noqa: SLF001 - same guard as single-process mode
         if stats.episode >= 0:
-            stub.SendTransitions(send(encode_episode(runner, stats.episode), pb2.Transition, "[actor] transitions"))
-        stub.SendInteractions(send(json.dumps(stats.__dict__).encode(), pb2.InteractionMessage, "[actor] interactions"))
+            stub.SendTransitions(
+                send(encode_episode(runner, stats.episode), pb2.Transition, "[actor] transitions")
+            )
+        stub.SendInteractions(
+            send(json.dumps(stats.__dict__).encode(), pb2.InteractionMessage, "[actor] interactions")
+        )
 
     try:
         s = runner.schedule
@@ -216,7 +248,9 @@ def run_actor(runner: OnlineRunner, address: str, *, connect_timeout_s: float = 
             pass  # the robot idles between episodes while the learner runs its warmup updates
         while runner.online_chunks() < s.total_chunks:
             ship(runner.run_episode("online", use_actor=True))
-        stub.SendInteractions(send(json.dumps({"done": True}).encode(), pb2.InteractionMessage, "[actor] done"))
+        stub.SendInteractions(
+            send(json.dumps({"done": True}).encode(), pb2.InteractionMessage, "[actor] done")
+        )
     finally:
         shutdown.set()
         channel.close()

@@ -46,14 +46,18 @@ def build_robot(cfg, stage: str, *, connect: bool = True):
     from lerobot_torl.rl.reference import TorlReferenceSide, token_encoder_width
 
     if cfg.reference_path is None:
-        raise ValueError("on a robot torl-online needs the trained reference: --reference_path=<torl_reference checkpoint> "
-                         "--token_encoder_path=<dir> (there is no scripted stand-in reference outside the sim)")
+        raise ValueError(
+            "on a robot torl-online needs the trained reference: --reference_path=<torl_reference checkpoint> "
+            "--token_encoder_path=<dir> (there is no scripted stand-in reference outside the sim)"
+        )
     dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path))
     if not connect:
         return _HardwareFree(), None, dims
     if not cfg.task:
-        raise ValueError('on a robot torl-online needs --task="<language instruction>", the one the reference was trained '
-                         "with (torl-record's --dataset.single_task)")
+        raise ValueError(
+            'on a robot torl-online needs --task="<language instruction>", the one the reference was trained '
+            "with (torl-record's --dataset.single_task)"
+        )
     from lerobot.robots import make_robot_from_config
     from lerobot.teleoperators import make_teleoperator_from_config
 
@@ -67,26 +71,47 @@ def build_robot(cfg, stage: str, *, connect: bool = True):
             raise ValueError("--stage_window=estimator needs --estimator_path=<torl-stage output>")
         router = make_stage_router(cfg.estimator_path, stage, dims.z_vla)
         labels = router.model.cfg.stage_labels
-    reference = TorlReferenceSide(cfg.reference_path, dims, cfg.task, cfg.token_encoder_path, device=cfg.device)
+    reference = TorlReferenceSide(
+        cfg.reference_path, dims, cfg.task, cfg.token_encoder_path, device=cfg.device
+    )
     shapes = reference_image_shapes(reference.policy)
     robot = make_robot_from_config(cfg.robot)
     teleop = make_teleoperator_from_config(cfg.teleop)
     if not hasattr(robot, "driver") or not hasattr(teleop, "get_teleop_events"):
-        raise ValueError(f"torl-online needs --robot.type=piper_pika (got {cfg.robot.type}) and a HIL teleoperator with "
-                         f"get_teleop_events, e.g. --teleop.type=piper_pika_teleop (got {cfg.teleop.type})")
+        raise ValueError(
+            f"torl-online needs --robot.type=piper_pika (got {cfg.robot.type}) and a HIL teleoperator with "
+            f"get_teleop_events, e.g. --teleop.type=piper_pika_teleop (got {cfg.teleop.type})"
+        )
     missing = [cam for cam in shapes if cam not in robot.config.cameras]
     if missing:
-        raise ValueError(f"the reference was trained with cameras {sorted(shapes)}; --robot.cameras lacks {missing}")
-    env = PiperPikaChunkEnv(robot, teleop, stage, fps=cfg.fps, max_episode_steps=int(round(cfg.episode_time_s * cfg.fps)),
-                            window=window, stage_labels=labels, image_shapes=shapes, wait_for_operator=cfg.operator_reset,
-                            history_len=dims.history)
+        raise ValueError(
+            f"the reference was trained with cameras {sorted(shapes)}; --robot.cameras lacks {missing}"
+        )
+    env = PiperPikaChunkEnv(
+        robot,
+        teleop,
+        stage,
+        fps=cfg.fps,
+        max_episode_steps=int(round(cfg.episode_time_s * cfg.fps)),
+        window=window,
+        stage_labels=labels,
+        image_shapes=shapes,
+        wait_for_operator=cfg.operator_reset,
+        history_len=dims.history,
+    )
     try:
         if cfg.tare_s > 0:
             robot.driver.tare(cfg.tare_s)
     except BaseException:
         env.close()
         raise
-    logger.info("torl-online on %s: stage %s, window %s, %d Hz, %d-step episodes", robot, stage, window, cfg.fps, env.max_episode_steps)
+    logger.info(
+        "torl-online on %s: stage %s, window %s, %d Hz, %d-step episodes",
+        robot,
+        stage,
+        window,
+        cfg.fps,
+        env.max_episode_steps,
+    )
     side = reference if router is None else EstimatorRoutedReference(reference, router, stage)
     return env, side, dims
-

@@ -37,7 +37,14 @@ from typing import Any
 
 import numpy as np
 
-from lerobot_torl.data.schema import ACTION_NAMES, CAMERAS, DEFAULT_STAGE_LABELS, FPS, STATE_NAMES, WRENCH_NAMES
+from lerobot_torl.data.schema import (
+    ACTION_NAMES,
+    CAMERAS,
+    DEFAULT_STAGE_LABELS,
+    FPS,
+    STATE_NAMES,
+    WRENCH_NAMES,
+)
 from lerobot_torl.data.wrench import HISTORY_LEN, HISTORY_WINDOW_S, WrenchHistoryBuffer
 from lerobot_torl.robots.piper_pika.driver import EmergencyStopError
 
@@ -47,10 +54,23 @@ WINDOWS = ("episode", "keys", "estimator")
 
 
 class PiperPikaChunkEnv:
-    def __init__(self, robot, teleop, stage: str, fps: int = FPS, max_episode_steps: int = 600, connect: bool = True, *,
-                 window: str = "episode", stage_labels: tuple[str, ...] = DEFAULT_STAGE_LABELS,
-                 image_shapes: dict[str, tuple[int, int]] | None = None, wait_for_operator: bool = False,
-                 history_len: int = HISTORY_LEN, history_window_s: float = HISTORY_WINDOW_S, fresh_timeout_s: float = 1.0):
+    def __init__(
+        self,
+        robot,
+        teleop,
+        stage: str,
+        fps: int = FPS,
+        max_episode_steps: int = 600,
+        connect: bool = True,
+        *,
+        window: str = "episode",
+        stage_labels: tuple[str, ...] = DEFAULT_STAGE_LABELS,
+        image_shapes: dict[str, tuple[int, int]] | None = None,
+        wait_for_operator: bool = False,
+        history_len: int = HISTORY_LEN,
+        history_window_s: float = HISTORY_WINDOW_S,
+        fresh_timeout_s: float = 1.0,
+    ):
         """``image_shapes``: camera -> (H, W) the reference expects (frames are resized to it, as
         ``torl-record --image_height/--image_width`` did for its training data); None = every schema
         camera the robot has, unresized."""
@@ -68,7 +88,9 @@ class PiperPikaChunkEnv:
         self.image_shapes = image_shapes
         self.wait_for_operator = wait_for_operator
         self.fresh_timeout_s = fresh_timeout_s
-        self.history = WrenchHistoryBuffer(fps=fps, history_len=history_len, history_window_s=history_window_s)
+        self.history = WrenchHistoryBuffer(
+            fps=fps, history_len=history_len, history_window_s=history_window_s
+        )
         self.steps = 0
         self.overruns = 0  # control steps that took more than 1.5 periods (timing diagnostics)
         self.training_episodes = 0  # ChunkEnv protocol; the operator sets every scene, so nothing reads it
@@ -84,8 +106,10 @@ class PiperPikaChunkEnv:
         core = getattr(self.teleop, "core", None)
         if getattr(core, "estop_requested", False):
             self.robot.driver.emergency_stop()
-            raise EmergencyStopError("emergency stop requested from the teleop (key 'e'): the arm is stopped and the run "
-                                     "ends; the replay and checkpoints written so far are kept")
+            raise EmergencyStopError(
+                "emergency stop requested from the teleop (key 'e'): the arm is stopped and the run "
+                "ends; the replay and checkpoints written so far are kept"
+            )
         return events
 
     def _operator_stage(self) -> int | None:
@@ -111,8 +135,11 @@ class PiperPikaChunkEnv:
         if self.window == "keys" and core is not None:
             core.stage = None  # every episode's window is declared anew
         if self.wait_for_operator:
-            logger.info("reset: take control (takeover key), set the scene up at the start of the %s window, then hand "
-                        "control back to start the episode", self.stage)
+            logger.info(
+                "reset: take control (takeover key), set the scene up at the start of the %s window, then hand "
+                "control back to start the episode",
+                self.stage,
+            )
             while not self._events().get("is_intervention", False):
                 time.sleep(period)  # the firmware holds the last target
         self._follow_leader(period)
@@ -134,8 +161,10 @@ class PiperPikaChunkEnv:
             if np.all(np.isfinite(self._wrench(raw))):
                 return raw
             if time.monotonic() > deadline:
-                raise RuntimeError(f"fingertip pads stale for {self.fresh_timeout_s} s (NaN wrench); the arm holds its "
-                                   "pose. Check the pad cables/ports, then restart with --resume=true")
+                raise RuntimeError(
+                    f"fingertip pads stale for {self.fresh_timeout_s} s (NaN wrench); the arm holds its "
+                    "pose. Check the pad cables/ports, then restart with --resume=true"
+                )
             time.sleep(0.02)
 
     def _pack(self, raw: dict[str, Any]) -> dict[str, Any]:
@@ -143,8 +172,10 @@ class PiperPikaChunkEnv:
         pixels = {}
         for cam, hw in cams.items():
             if cam not in raw:
-                raise KeyError(f"the reference needs camera '{cam}' but the robot has {[c for c in CAMERAS if c in raw]} "
-                               "(--robot.cameras names must be the dataset's: global, fisheye, wrist)")
+                raise KeyError(
+                    f"the reference needs camera '{cam}' but the robot has {[c for c in CAMERAS if c in raw]} "
+                    "(--robot.cameras names must be the dataset's: global, fisheye, wrist)"
+                )
             image = np.asarray(raw[cam])
             if hw is not None:
                 from lerobot_torl.robots.record import resize_image
@@ -152,8 +183,13 @@ class PiperPikaChunkEnv:
                 image = resize_image(image, (hw[0], hw[1], 3))
             pixels[cam] = image
         history, _ = self.history.history()
-        packed = {**raw, "agent_pos": np.array([raw[k] for k in STATE_NAMES], dtype=np.float32), "wrench": self._wrench(raw),
-                  "wrench_history": history.astype(np.float32), "pixels": pixels}
+        packed = {
+            **raw,
+            "agent_pos": np.array([raw[k] for k in STATE_NAMES], dtype=np.float32),
+            "wrench": self._wrench(raw),
+            "wrench_history": history.astype(np.float32),
+            "pixels": pixels,
+        }
         if self.window == "episode":
             packed["in_window"], packed["stage_index"] = True, self.stage_labels.index(self.stage)
         elif self.window == "keys":
@@ -168,8 +204,10 @@ class PiperPikaChunkEnv:
         """Whether the next chunk is routed to the refiner (see ``window``)."""
         value = packed_obs.get("in_window")
         if value is None:
-            raise RuntimeError("window=estimator but no stage estimator routed this observation "
-                               "(build the reference side with lerobot_torl.rl.stage.routing.EstimatorRoutedReference)")
+            raise RuntimeError(
+                "window=estimator but no stage estimator routed this observation "
+                "(build the reference side with lerobot_torl.rl.stage.routing.EstimatorRoutedReference)"
+            )
         return bool(value)
 
     def stage_index(self, packed_obs: dict[str, Any]) -> int:
@@ -182,7 +220,9 @@ class PiperPikaChunkEnv:
 
         chunk = np.asarray(chunk, dtype=np.float64)
         if chunk.ndim != 2 or chunk.shape[1] != len(ACTION_NAMES):
-            raise ValueError(f"chunk must be (K, {len(ACTION_NAMES)}) absolute {list(ACTION_NAMES)}, got {chunk.shape}")
+            raise ValueError(
+                f"chunk must be (K, {len(ACTION_NAMES)}) absolute {list(ACTION_NAMES)}, got {chunk.shape}"
+            )
         period = 1.0 / self.fps
         executed, is_human, rewards = [], [], []
         terminated = success = truncated = stale = False
@@ -192,7 +232,9 @@ class PiperPikaChunkEnv:
             tick = time.perf_counter()
             events = self._events()
             human = allow_intervention and events.get("is_intervention", False)
-            command = self.teleop.get_action() if human else dict(zip(ACTION_NAMES, target.tolist(), strict=True))
+            command = (
+                self.teleop.get_action() if human else dict(zip(ACTION_NAMES, target.tolist(), strict=True))
+            )
             sent = self.robot.send_action(command)
             executed.append([sent[k] for k in ACTION_NAMES])
             is_human.append(1.0 if human else 0.0)
@@ -215,15 +257,22 @@ class PiperPikaChunkEnv:
             if success or events.get("failure", False):
                 terminated, ended_by = True, "success" if success else "failure"
                 break
-            if events.get("terminate_episode", False):  # q / r: the operator ends the episode without a verdict
+            if events.get(
+                "terminate_episode", False
+            ):  # q / r: the operator ends the episode without a verdict
                 truncated, ended_by = True, "operator"
                 break
             if self.steps >= self.max_episode_steps:
                 truncated, ended_by = True, "time_limit"
                 break
-        info = {"guard_active": self.robot.driver.guard_active, "refused_stale_steps": self.robot.driver.refused_stale_steps,
-                "stale": stale, "ended_by": ended_by, "overruns": self.overruns,
-                "failure": "operator_verdict" if ended_by == "failure" else None}
+        info = {
+            "guard_active": self.robot.driver.guard_active,
+            "refused_stale_steps": self.robot.driver.refused_stale_steps,
+            "stale": stale,
+            "ended_by": ended_by,
+            "overruns": self.overruns,
+            "failure": "operator_verdict" if ended_by == "failure" else None,
+        }
         return self._pack(raw), ChunkOutcome(
             executed=np.asarray(executed, dtype=np.float32),
             is_human=np.asarray(is_human, dtype=np.float32),

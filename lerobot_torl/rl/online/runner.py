@@ -30,11 +30,17 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_torl.rl.refiner.chunks import count_takeovers
 from lerobot_torl.rl.config import LearnerConfig, RefinerConfig, ScheduleConfig
-from lerobot_torl.rl.refiner.context import ReferenceQuery, stack_queries
-from lerobot_torl.rl.online.episode_log import EPISODE_LOG, TRAINING_PHASES, EpisodeStats, append_episode, read_episode_log
+from lerobot_torl.rl.online.episode_log import (
+    EPISODE_LOG,
+    TRAINING_PHASES,
+    EpisodeStats,
+    append_episode,
+    read_episode_log,
+)
 from lerobot_torl.rl.online.protocol import ChunkEnv, ReferenceSide
+from lerobot_torl.rl.refiner.chunks import count_takeovers
+from lerobot_torl.rl.refiner.context import ReferenceQuery, stack_queries
 from lerobot_torl.rl.refiner.learner import Learner, policy_chunk
 from lerobot_torl.rl.refiner.replay import ChunkRecord, ChunkReplay
 
@@ -140,21 +146,34 @@ class OnlineRunner:
         replay_dir = self.out / "replay"
         last = self.last_checkpoint()
         if (last is not None or (replay_dir / "manifest.json").exists()) and not resume:
-            raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it or choose another --output_dir")
+            raise FileExistsError(
+                f"{self.out} already holds a run; pass --resume=true to continue it or choose another --output_dir"
+            )
         if resume and (replay_dir / "manifest.json").exists():
             self.replay = ChunkReplay.load(replay_dir, gamma=learner_cfg.gamma, rho_int=learner_cfg.rho_int)
             if self.replay.dims != refiner.dims:
-                raise ValueError(f"{replay_dir}: replay dims {self.replay.dims} differ from the refiner's {refiner.dims}")
+                raise ValueError(
+                    f"{replay_dir}: replay dims {self.replay.dims} differ from the refiner's {refiner.dims}"
+                )
         else:
-            self.replay = ChunkReplay(refiner.dims, gamma=learner_cfg.gamma, rho_int=learner_cfg.rho_int, directory=replay_dir)
+            self.replay = ChunkReplay(
+                refiner.dims, gamma=learner_cfg.gamma, rho_int=learner_cfg.rho_int, directory=replay_dir
+            )
         if resume and last is not None:
             self.learner = Learner.from_checkpoint(last, device=device)
             self.warmup_updates_done = int(self.learner.extra_state.get("warmup_updates_done", 0))
-            logger.info("resumed from %s (learner step %d, %d chunks in replay)", last, self.learner.step_count, len(self.replay))
+            logger.info(
+                "resumed from %s (learner step %d, %d chunks in replay)",
+                last,
+                self.learner.step_count,
+                len(self.replay),
+            )
         else:
             self.learner = Learner(refiner, learner_cfg, device=device, seed=seed)
         self.snapshot = ActorSnapshot(self.learner.actor, self.learner.normalizer, self.learner.step_count)
-        self.stats: list[EpisodeStats] = read_episode_log(self.out) if (self.out / EPISODE_LOG).is_file() else []
+        self.stats: list[EpisodeStats] = (
+            read_episode_log(self.out) if (self.out / EPISODE_LOG).is_file() else []
+        )
         self.env.training_episodes = sum(s.phase in TRAINING_PHASES for s in self.stats)
         if resume:
             # LeRobot's import sets logging to WARNING, so an INFO line never shows: a resuming user would see only a
@@ -164,23 +183,33 @@ class OnlineRunner:
     def resume_summary(self, checkpoint: Path | None) -> str:
         if checkpoint is None and not len(self.replay) and not self.stats:
             return f"torl-online: --resume=true but {self.out} holds no run yet: starting a new one"
-        source = f"checkpoint {checkpoint}" if checkpoint is not None else "no checkpoint (learner starts fresh)"
-        return (f"torl-online: resumed {self.out} from {source}: learner step {self.learner.step_count}, "
-                f"{len(self.replay)} chunks in replay ({self.warmup_chunks()} warmup, {self.online_chunks()} online), "
-                f"{len(self.stats)} episodes logged")
+        source = (
+            f"checkpoint {checkpoint}" if checkpoint is not None else "no checkpoint (learner starts fresh)"
+        )
+        return (
+            f"torl-online: resumed {self.out} from {source}: learner step {self.learner.step_count}, "
+            f"{len(self.replay)} chunks in replay ({self.warmup_chunks()} warmup, {self.online_chunks()} online), "
+            f"{len(self.stats)} episodes logged"
+        )
 
     # -- bookkeeping ---------------------------------------------------------------------------------
     def last_checkpoint(self) -> Path | None:
         if not self.checkpoint_dir.is_dir():
             return None
-        steps = sorted(p for p in self.checkpoint_dir.iterdir() if p.is_dir() and p.name.isdigit() and (p / "learner_state.json").is_file())
+        steps = sorted(
+            p
+            for p in self.checkpoint_dir.iterdir()
+            if p.is_dir() and p.name.isdigit() and (p / "learner_state.json").is_file()
+        )
         return steps[-1] if steps else None
 
     def online_chunks(self) -> int:
         return self.replay.num_actor_chunks
 
     def _owed(self) -> int:
-        return self.learner.updates_owed(self.online_chunks(), self.learner.step_count - self.warmup_updates_done)
+        return self.learner.updates_owed(
+            self.online_chunks(), self.learner.step_count - self.warmup_updates_done
+        )
 
     def warmup_chunks(self) -> int:
         return len(self.replay) - self.online_chunks()
@@ -206,7 +235,11 @@ class OnlineRunner:
         with self._learner_lock:
             path = self.learner.save_checkpoint(
                 self.checkpoint_dir / f"{self.learner.step_count:09d}",
-                extra_state={"warmup_updates_done": self.warmup_updates_done, "online_chunks": self.online_chunks(), "seed": self.seed},
+                extra_state={
+                    "warmup_updates_done": self.warmup_updates_done,
+                    "online_chunks": self.online_chunks(),
+                    "seed": self.seed,
+                },
             )
         self.replay.flush()
         return path
@@ -217,10 +250,25 @@ class OnlineRunner:
             return query.a_ref
         ctx = stack_queries([query])
         sigma = self.learner.refiner_cfg.exploration_sigma if explore else 0.0
-        chunk = policy_chunk(self.snapshot.actor, self.snapshot.normalizer, ctx, sigma, self.learner.refiner_cfg.exploration_clip, self.noise_generator)
+        chunk = policy_chunk(
+            self.snapshot.actor,
+            self.snapshot.normalizer,
+            ctx,
+            sigma,
+            self.learner.refiner_cfg.exploration_clip,
+            self.noise_generator,
+        )
         return chunk[0].numpy()
 
-    def run_episode(self, phase: str, *, use_actor: bool, allow_intervention: bool = True, store: bool = True, seed: int | None = None) -> EpisodeStats:
+    def run_episode(
+        self,
+        phase: str,
+        *,
+        use_actor: bool,
+        allow_intervention: bool = True,
+        store: bool = True,
+        seed: int | None = None,
+    ) -> EpisodeStats:
         """One episode. Only chunks routed to the refiner (the env's ``in_window``) are its transitions: outside the window the reference chunk is executed and nothing is stored.
         The last chunk before a window exit is stored with ``segment_end``: it bootstraps onto the first
         out-of-window context like a time-limit cut, and is never a boundary (docs/online.md)."""
@@ -302,14 +350,21 @@ class OnlineRunner:
         """Count consecutive episodes that stored nothing; fail loudly instead of looping forever."""
         idle = 0 if stats.episode >= 0 else idle + 1
         if idle >= self.max_idle_episodes:
-            raise RuntimeError(f"{idle} episodes in a row never entered the {self.env.stage} window, so nothing was stored; "
-                               "the reference does not reach the stage (check the reference checkpoint / --stage)")
+            raise RuntimeError(
+                f"{idle} episodes in a row never entered the {self.env.stage} window, so nothing was stored; "
+                "the reference does not reach the stage (check the reference checkpoint / --stage)"
+            )
         return idle
 
     def collect_warmup(self) -> None:
         s = self.schedule
         idle = 0
-        with tqdm(total=s.warmup_chunks, initial=min(self.warmup_chunks(), s.warmup_chunks), desc="warmup chunks (reference + interventions)", disable=not self.progress) as bar:
+        with tqdm(
+            total=s.warmup_chunks,
+            initial=min(self.warmup_chunks(), s.warmup_chunks),
+            desc="warmup chunks (reference + interventions)",
+            disable=not self.progress,
+        ) as bar:
             while self.warmup_chunks() < s.warmup_chunks:
                 before = self.warmup_chunks()
                 idle = self._check_window_opens(self.run_episode("warmup", use_actor=False), idle)
@@ -319,8 +374,12 @@ class OnlineRunner:
         """Fit the normaliser on the warmup replay (once), run the warmup updates, publish the actor."""
         s = self.schedule
         if not bool(self.learner.normalizer.fitted):
-            self.learner.normalizer.fit({k: self.replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")})
-            self.snapshot = ActorSnapshot(self.learner.actor, self.learner.normalizer, self.learner.step_count)
+            self.learner.normalizer.fit(
+                {k: self.replay.column(k) for k in ("z_vla", "proprio", "wrench", "a_ref", "a_data")}
+            )
+            self.snapshot = ActorSnapshot(
+                self.learner.actor, self.learner.normalizer, self.learner.step_count
+            )
         remaining = s.warmup_updates - self.warmup_updates_done
         for _ in tqdm(range(remaining), desc="warmup updates", disable=not self.progress):
             self.learner_step()
@@ -334,7 +393,12 @@ class OnlineRunner:
         learner_thread.start()
         idle = 0
         try:
-            with tqdm(total=self.schedule.total_chunks, initial=min(self.online_chunks(), self.schedule.total_chunks), desc="online chunks", disable=not self.progress) as bar:
+            with tqdm(
+                total=self.schedule.total_chunks,
+                initial=min(self.online_chunks(), self.schedule.total_chunks),
+                desc="online chunks",
+                disable=not self.progress,
+            ) as bar:
                 while self.online_chunks() < self.schedule.total_chunks:
                     if learner_thread.error is not None:
                         raise RuntimeError("the learner thread failed") from learner_thread.error
@@ -344,7 +408,11 @@ class OnlineRunner:
                     bar.update(self.online_chunks() - before)
                     while self.wait_for_learner and learner_thread.is_alive() and self._owed() > 0:
                         time.sleep(0.002)
-                    bar.set_postfix(success=int(stats.success), human=f"{stats.human_step_ratio:.2f}", learner=self.learner.step_count)
+                    bar.set_postfix(
+                        success=int(stats.success),
+                        human=f"{stats.human_step_ratio:.2f}",
+                        learner=self.learner.step_count,
+                    )
         finally:
             learner_thread.stop_event.set()
             learner_thread.join()
@@ -365,6 +433,8 @@ class OnlineRunner:
             # The reference samples its flow-matching noise from torch's global generator: seeding it per trial
             # makes a trial's score depend on the policy and the scene only, not on what ran before it.
             torch.manual_seed(seed)
-            results.append(self.run_episode(phase, use_actor=use_actor, allow_intervention=False, store=False, seed=seed))
+            results.append(
+                self.run_episode(phase, use_actor=use_actor, allow_intervention=False, store=False, seed=seed)
+            )
         successes = sum(r.success for r in results)
         return {"trials": episodes, "successes": successes, "success_rate": successes / max(episodes, 1)}

@@ -17,23 +17,39 @@ the deployed ``torl`` policy use). Only numpy/mujoco are needed here; the traine
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.refiner.context import ReferenceQuery
 from lerobot_torl.rl.online.protocol import ChunkOutcome
 from lerobot_torl.rl.reference import TorlReferenceSide, WrenchHistory, token_encoder_width
+from lerobot_torl.rl.refiner.context import ReferenceQuery
 
-EXPERT_PHASES = ("start", "latch/approach", "latch/grasp", "latch/flip", "latch/press", "latch/release", "latch", "done")
+EXPERT_PHASES = (
+    "start",
+    "latch/approach",
+    "latch/grasp",
+    "latch/flip",
+    "latch/press",
+    "latch/release",
+    "latch",
+    "done",
+)
 
 
 class LatchboxChunkEnv:
-    def __init__(self, task: str = "latch", stage: str = "latch_lock", dims: ContextDims = ContextDims(), seed: int = 0, obs_type: str = "agent_pos", supervisor_config=None, image_size: tuple[int, int] = (96, 128), routing: str = "ground_truth"):
+    def __init__(
+        self,
+        task: str = "latch",
+        stage: str = "latch_lock",
+        dims: ContextDims = ContextDims(),
+        seed: int = 0,
+        obs_type: str = "agent_pos",
+        supervisor_config=None,
+        image_size: tuple[int, int] = (96, 128),
+        routing: str = "ground_truth",
+    ):
         from lerobot_torl.envs.latchbox_env import EPISODE_STEPS, LatchBoxEnv
         from lerobot_torl.envs.supervisor import ScriptedSupervisor, SupervisorConfig
-
         from lerobot_torl.rl.stage.routing import ROUTINGS
 
         if routing not in ROUTINGS:
@@ -41,7 +57,9 @@ class LatchboxChunkEnv:
         self.stage = stage
         self.dims = dims
         self.routing = routing
-        self.env = LatchBoxEnv(task=task, obs_type=obs_type, include_environment_state=True, image_size=image_size)
+        self.env = LatchBoxEnv(
+            task=task, obs_type=obs_type, include_environment_state=True, image_size=image_size
+        )
         self.supervisor = ScriptedSupervisor(task, supervisor_config or SupervisorConfig(), seed=seed)
         self.max_steps = EPISODE_STEPS[task]
         self.history = WrenchHistory(dims)
@@ -69,8 +87,10 @@ class LatchboxChunkEnv:
             return packed_obs["info"]["stage_name"] == self.stage
         routed = packed_obs.get("in_window")
         if routed is None:
-            raise RuntimeError("routing=estimator but no stage estimator routed this observation "
-                               "(wrap the reference side in lerobot_torl.rl.stage.routing.EstimatorRoutedReference)")
+            raise RuntimeError(
+                "routing=estimator but no stage estimator routed this observation "
+                "(wrap the reference side in lerobot_torl.rl.stage.routing.EstimatorRoutedReference)"
+            )
         return bool(routed)
 
     def stage_index(self, packed_obs: dict) -> int:
@@ -89,13 +109,23 @@ class LatchboxChunkEnv:
             self.obs, reward, terminated, _, self.info = self.env.step(action)
             self.history.push(self.obs["wrench"])
             self.steps += 1
-            executed.append(np.clip(np.asarray(action, np.float32), self.env.action_space.low, self.env.action_space.high))
+            executed.append(
+                np.clip(np.asarray(action, np.float32), self.env.action_space.low, self.env.action_space.high)
+            )
             human.append(1.0 if is_human else 0.0)
             rewards.append(float(reward))
             truncated = not terminated and self.steps >= self.max_steps
             if terminated or truncated:
                 break
-        outcome = ChunkOutcome(np.array(executed), np.array(human), np.array(rewards), bool(terminated), bool(truncated), bool(self.info["is_success"]), {"failure": self.info["failure"]})
+        outcome = ChunkOutcome(
+            np.array(executed),
+            np.array(human),
+            np.array(rewards),
+            bool(terminated),
+            bool(truncated),
+            bool(self.info["is_success"]),
+            {"failure": self.info["failure"]},
+        )
         return self._pack(self.obs, self.info), outcome
 
     def close(self) -> None:
@@ -137,22 +167,42 @@ def build_latchbox(cfg, stage: str):
     try:
         from lerobot_torl.envs.supervisor import SupervisorConfig
     except ImportError as exc:
-        raise ImportError(f"--env.type=torl_latchbox needs the sim twin (lerobot_torl.envs with its supervisor): {exc}") from exc
+        raise ImportError(
+            f"--env.type=torl_latchbox needs the sim twin (lerobot_torl.envs with its supervisor): {exc}"
+        ) from exc
     from lerobot_torl.rl.stage.routing import ROUTING_REQUIRED, EstimatorRoutedReference, make_stage_router
 
-    routing = cfg.resolved_routing()  # a valid choice that agrees with estimator_path (LatchboxEnvConfig checks)
+    routing = (
+        cfg.resolved_routing()
+    )  # a valid choice that agrees with estimator_path (LatchboxEnvConfig checks)
     if routing is None:
         raise ValueError(ROUTING_REQUIRED)
     supervisor = SupervisorConfig()
     if cfg.reference_path is None:
         dims = ContextDims(z_vla=cfg.z_vla_dim or 64)
-        env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, supervisor_config=supervisor, routing=routing)
+        env = LatchboxChunkEnv(
+            cfg.task, stage, dims, seed=cfg.seed, supervisor_config=supervisor, routing=routing
+        )
         reference = ScriptedChunkReference(cfg.task, dims, seed=cfg.seed)
     else:
-        dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path, cfg.z_vla_dim, flag_prefix="--env."))
-        env = LatchboxChunkEnv(cfg.task, stage, dims, seed=cfg.seed, obs_type="pixels_agent_pos", image_size=(cfg.image_height, cfg.image_width),
-                               supervisor_config=supervisor, routing=routing)
-        reference = TorlReferenceSide(cfg.reference_path, dims, env.env.task_description, cfg.token_encoder_path, device=cfg.device)
+        dims = ContextDims(
+            z_vla=token_encoder_width(cfg.token_encoder_path, cfg.z_vla_dim, flag_prefix="--env.")
+        )
+        env = LatchboxChunkEnv(
+            cfg.task,
+            stage,
+            dims,
+            seed=cfg.seed,
+            obs_type="pixels_agent_pos",
+            image_size=(cfg.image_height, cfg.image_width),
+            supervisor_config=supervisor,
+            routing=routing,
+        )
+        reference = TorlReferenceSide(
+            cfg.reference_path, dims, env.env.task_description, cfg.token_encoder_path, device=cfg.device
+        )
     if routing == "estimator":
-        reference = EstimatorRoutedReference(reference, make_stage_router(cfg.estimator_path, stage, dims.z_vla, "--env.estimator_path"), stage)
+        reference = EstimatorRoutedReference(
+            reference, make_stage_router(cfg.estimator_path, stage, dims.z_vla, "--env.estimator_path"), stage
+        )
     return env, reference, dims

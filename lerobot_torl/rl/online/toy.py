@@ -18,8 +18,8 @@ import numpy as np
 from lerobot_torl.data.schema import FPS
 from lerobot_torl.data.wrench import HISTORY_SPACING_S
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.refiner.context import ReferenceQuery
 from lerobot_torl.rl.online.protocol import ChunkOutcome
+from lerobot_torl.rl.refiner.context import ReferenceQuery
 
 
 @dataclass(frozen=True)
@@ -38,10 +38,17 @@ class ToyLatchParams:
 class ToyLatchEnv:
     stage = "latch_lock"
 
-    def __init__(self, dims: ContextDims = ContextDims(z_vla=16), params: ToyLatchParams = ToyLatchParams(), seed: int = 0):
+    def __init__(
+        self,
+        dims: ContextDims = ContextDims(z_vla=16),
+        params: ToyLatchParams = ToyLatchParams(),
+        seed: int = 0,
+    ):
         self.dims, self.p = dims, params
         self.rng = np.random.default_rng(seed)
-        self.history_every = round(HISTORY_SPACING_S * FPS)  # control steps between history samples, as the real one
+        self.history_every = round(
+            HISTORY_SPACING_S * FPS
+        )  # control steps between history samples, as the real one
         self.training_episodes = 0  # ChunkEnv protocol; the toy draws scenes from its own generator
 
     def reset(self, seed: int | None = None) -> dict:
@@ -113,7 +120,15 @@ class ToyLatchEnv:
         self.chunks += 1
         terminated = success or failure
         truncated = not terminated and self.chunks >= p.max_chunks
-        return self._obs(), ChunkOutcome(np.array(executed), np.array(human), np.array(rewards), terminated, truncated, success, {"failure": "unsafe_press" if failure else None})
+        return self._obs(), ChunkOutcome(
+            np.array(executed),
+            np.array(human),
+            np.array(rewards),
+            terminated,
+            truncated,
+            success,
+            {"failure": "unsafe_press" if failure else None},
+        )
 
     def close(self) -> None:
         pass

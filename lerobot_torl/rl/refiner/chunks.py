@@ -53,7 +53,11 @@ def label_chunks(
     step_reward = np.asarray(step_reward, dtype=np.float64)
     step_terminated = np.asarray(step_terminated, dtype=bool)
     step_valid = np.ones(shape, dtype=bool) if step_valid is None else np.asarray(step_valid, dtype=bool)
-    for name, arr in (("step_reward", step_reward), ("step_terminated", step_terminated), ("step_valid", step_valid)):
+    for name, arr in (
+        ("step_reward", step_reward),
+        ("step_terminated", step_terminated),
+        ("step_valid", step_valid),
+    ):
         if arr.shape != shape:
             raise ValueError(f"{name} has shape {arr.shape}, expected {shape} like step_is_human")
     if not 0.0 < rho_int <= 1.0:
@@ -65,7 +69,11 @@ def label_chunks(
     human_steps = (step_is_human * step_valid).sum(axis=1)
     rho = (human_steps / np.maximum(num_steps, 1)).astype(np.float32)
     intervention_dominated = rho >= rho_int
-    segment_end = np.zeros(shape[0], dtype=bool) if segment_end is None else np.asarray(segment_end, dtype=bool).reshape(-1)
+    segment_end = (
+        np.zeros(shape[0], dtype=bool)
+        if segment_end is None
+        else np.asarray(segment_end, dtype=bool).reshape(-1)
+    )
     if segment_end.shape != (shape[0],):
         raise ValueError(f"segment_end has shape {segment_end.shape}, expected ({shape[0]},)")
     boundary = np.zeros(shape[0], dtype=bool)

@@ -100,7 +100,9 @@ class ContextNormalizer(torch.nn.Module):
         self.wrench_mean.copy_(mean(arrays["wrench"]))
         self.wrench_std.copy_(std(arrays["wrench"]))
         q = arrays["proprio"][:, None, :]
-        deltas = np.concatenate([arrays["a_ref"] - q, arrays["a_data"] - q], axis=0).reshape(-1, self.dims.action)
+        deltas = np.concatenate([arrays["a_ref"] - q, arrays["a_data"] - q], axis=0).reshape(
+            -1, self.dims.action
+        )
         self.delta_std.copy_(std(deltas))
         self.fitted.fill_(True)
 
@@ -125,4 +127,7 @@ class ContextNormalizer(torch.nn.Module):
 
 
 def stack_queries(queries: list[ReferenceQuery]) -> dict[str, torch.Tensor]:
-    return {name: torch.as_tensor(np.stack([getattr(q, name) for q in queries]), dtype=torch.float32) for name in CONTEXT_FIELDS}
+    return {
+        name: torch.as_tensor(np.stack([getattr(q, name) for q in queries]), dtype=torch.float32)
+        for name in CONTEXT_FIELDS
+    }

@@ -17,8 +17,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from lerobot_torl.data.io import staged_output
-from lerobot_torl.rl.refiner import losses
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
+from lerobot_torl.rl.refiner import losses
 from lerobot_torl.rl.refiner.context import CONTEXT_FIELDS, ContextNormalizer
 from lerobot_torl.rl.refiner.networks import Actor, Critics, ema_update
 
@@ -71,9 +71,19 @@ class Learner:
             with torch.no_grad():
                 next_a = self.target_action(b["next_groups"])
                 next_q = self.critics_target(b["next_groups"], next_a)
-                y_task = losses.td_target(b["reward"], b["discount"], b["done"], next_q["q_task"].min(dim=0).values)
+                y_task = losses.td_target(
+                    b["reward"], b["discount"], b["done"], next_q["q_task"].min(dim=0).values
+                )
                 if "q_ic" in next_q:
-                    y_ic = losses.q_ic_target(b["reward"], b["discount"], b["done"], next_q["q_ic"].min(dim=0).values, b["boundary"], b["failure"], cfg.c_int)
+                    y_ic = losses.q_ic_target(
+                        b["reward"],
+                        b["discount"],
+                        b["done"],
+                        next_q["q_ic"].min(dim=0).values,
+                        b["boundary"],
+                        b["failure"],
+                        cfg.c_int,
+                    )
             q = self.critics(b["groups"], b["a_data"])
             q_task = losses.q_task_loss(q["q_task"], y_task)
             loss = q_task
@@ -108,10 +118,19 @@ class Learner:
             with torch.no_grad():
                 features = self.critics.encode(b["groups"])
                 projected = self.critics.project_features(features)  # shared by the A_ref and A_phi passes
-                q_ref = self.critics.heads(features, b["a_ref"], ("q_ic",), projected=projected) if self.refiner_cfg.use_ic_critic else None
+                q_ref = (
+                    self.critics.heads(features, b["a_ref"], ("q_ic",), projected=projected)
+                    if self.refiner_cfg.use_ic_critic
+                    else None
+                )
             # The actor's gradient flows only through A_phi: critic features and weights enter detached.
             q_actor = self.critics.heads(features, a_phi, frozen=True, projected=projected)
-            a_bar = losses.behaviour_target(b["a_data"], b["a_ref"], b["intervention_dominated"], self.refiner_cfg.bc_toward_reference_only)
+            a_bar = losses.behaviour_target(
+                b["a_data"],
+                b["a_ref"],
+                b["intervention_dominated"],
+                self.refiner_cfg.bc_toward_reference_only,
+            )
             loss, stats = losses.actor_loss(
                 q_actor["q_task"],
                 a_phi,
@@ -151,18 +170,39 @@ class Learner:
 
     # -- acting ------------------------------------------------------------------------------------
     @torch.no_grad()
-    def act(self, ctx: dict[str, torch.Tensor], noise_sigma: float = 0.0, noise_clip: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
+    def act(
+        self,
+        ctx: dict[str, torch.Tensor],
+        noise_sigma: float = 0.0,
+        noise_clip: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
         """Batched physical context -> absolute (B, K, 7) chunk from the current actor."""
         return policy_chunk(self.actor, self.normalizer, ctx, noise_sigma, noise_clip, generator)
 
     # -- checkpoints -------------------------------------------------------------------------------
     def save_checkpoint(self, out_dir: str | Path, extra_state: dict | None = None) -> Path:
         out_dir = Path(out_dir)
-        with staged_output(out_dir, overwrite=True) as staging:  # a crash mid-write keeps the previous checkpoint
+        with staged_output(
+            out_dir, overwrite=True
+        ) as staging:  # a crash mid-write keeps the previous checkpoint
             staging.mkdir()
-            save_file(_prefixed({"actor": self.actor, "critics": self.critics, "critics_target": self.critics_target, "normalizer": self.normalizer}), str(staging / "model.safetensors"))
+            save_file(
+                _prefixed(
+                    {
+                        "actor": self.actor,
+                        "critics": self.critics,
+                        "critics_target": self.critics_target,
+                        "normalizer": self.normalizer,
+                    }
+                ),
+                str(staging / "model.safetensors"),
+            )
             opt_tensors, opt_groups = {}, {}
-            for name, opt in (("actor_optimizer", self.actor_optimizer), ("critic_optimizer", self.critic_optimizer)):
+            for name, opt in (
+                ("actor_optimizer", self.actor_optimizer),
+                ("critic_optimizer", self.critic_optimizer),
+            ):
                 tensors, groups = _flatten_optimizer(opt.state_dict(), name)
                 opt_tensors.update(tensors)
                 opt_groups[name] = groups
@@ -188,8 +228,13 @@ class Learner:
         learner = cls(refiner, LearnerConfig(**state["learner"]), device=device)
         learner.load_weights(ckpt_dir)
         opt_tensors = load_file(str(ckpt_dir / "optimizer.safetensors"))
-        for name, opt in (("actor_optimizer", learner.actor_optimizer), ("critic_optimizer", learner.critic_optimizer)):
-            opt.load_state_dict(_unflatten_optimizer(opt_tensors, state["optimizer_param_groups"][name], name))
+        for name, opt in (
+            ("actor_optimizer", learner.actor_optimizer),
+            ("critic_optimizer", learner.critic_optimizer),
+        ):
+            opt.load_state_dict(
+                _unflatten_optimizer(opt_tensors, state["optimizer_param_groups"][name], name)
+            )
         learner.step_count = state["step_count"]
         learner.critic_updates = state["critic_updates"]
         learner.actor_updates = state["actor_updates"]
@@ -198,13 +243,25 @@ class Learner:
 
     def load_weights(self, ckpt_dir: str | Path) -> None:
         tensors = load_file(str(Path(ckpt_dir) / "model.safetensors"), device=str(self.device))
-        for prefix, module in (("actor", self.actor), ("critics", self.critics), ("critics_target", self.critics_target), ("normalizer", self.normalizer)):
+        for prefix, module in (
+            ("actor", self.actor),
+            ("critics", self.critics),
+            ("critics_target", self.critics_target),
+            ("normalizer", self.normalizer),
+        ):
             sub = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
             module.load_state_dict(sub)
 
 
 @torch.no_grad()
-def policy_chunk(actor: Actor, normalizer: ContextNormalizer, ctx: dict[str, torch.Tensor], noise_sigma: float = 0.0, noise_clip: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
+def policy_chunk(
+    actor: Actor,
+    normalizer: ContextNormalizer,
+    ctx: dict[str, torch.Tensor],
+    noise_sigma: float = 0.0,
+    noise_clip: float = 0.0,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
     """Absolute (B, K, 7) chunk on the actor's device (queries are stacked on the CPU; the actor may not be)."""
     actor.eval()
     device = next(actor.parameters()).device
@@ -234,7 +291,9 @@ def refiner_config_from_dict(data: dict) -> RefinerConfig:
 
 def load_actor(ckpt_dir: str | Path, device: str = "cpu") -> tuple[Actor, ContextNormalizer, RefinerConfig]:
     """Actor + normaliser only (what deployment and diagnostics need)."""
-    learner = Learner(refiner_config_from_dict(read_checkpoint_state(ckpt_dir)["refiner"]), LearnerConfig(), device=device)
+    learner = Learner(
+        refiner_config_from_dict(read_checkpoint_state(ckpt_dir)["refiner"]), LearnerConfig(), device=device
+    )
     learner.load_weights(ckpt_dir)
     return learner.actor.eval(), learner.normalizer, learner.refiner_cfg
 

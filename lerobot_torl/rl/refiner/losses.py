@@ -9,7 +9,9 @@ from __future__ import annotations
 import torch
 
 
-def td_target(reward: torch.Tensor, discount: torch.Tensor, done: torch.Tensor, next_q_min: torch.Tensor) -> torch.Tensor:
+def td_target(
+    reward: torch.Tensor, discount: torch.Tensor, done: torch.Tensor, next_q_min: torch.Tensor
+) -> torch.Tensor:
     """y = R + gamma^n (1 - d) * min_i Qbar^i(c', pi(c')), with gamma^n precomputed per chunk."""
     return reward + discount * (1.0 - done.float()) * next_q_min
 
@@ -66,7 +68,9 @@ def bc_term(a_phi: torch.Tensor, a_bar: torch.Tensor, step_valid: torch.Tensor) 
     return sq / (valid.sum(dim=(1, 2)) * a_phi.shape[-1]).clamp_min(1.0)
 
 
-def behaviour_target(a_data: torch.Tensor, a_ref: torch.Tensor, intervention_dominated: torch.Tensor, reference_only: bool) -> torch.Tensor:
+def behaviour_target(
+    a_data: torch.Tensor, a_ref: torch.Tensor, intervention_dominated: torch.Tensor, reference_only: bool
+) -> torch.Tensor:
     """A_bar: the human action on intervention-dominated chunks, A_ref otherwise (RLT: always A_ref)."""
     if reference_only:
         return a_ref

@@ -38,7 +38,10 @@ class GroupEncoder(nn.Module):
         super().__init__()
         self.names = tuple(group_dims)
         self.embed = nn.ModuleDict(
-            {name: nn.Sequential(nn.Linear(width, embed_dim), nn.LayerNorm(embed_dim), nn.SiLU()) for name, width in group_dims.items()}
+            {
+                name: nn.Sequential(nn.Linear(width, embed_dim), nn.LayerNorm(embed_dim), nn.SiLU())
+                for name, width in group_dims.items()
+            }
         )
         self.out_dim = embed_dim * len(group_dims)
 
@@ -63,7 +66,9 @@ class Actor(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.encoder = GroupEncoder(context_group_dims(cfg), cfg.group_embed_dim)
-        self.head = mlp(self.encoder.out_dim, cfg.hidden_dim, cfg.actor_layers, cfg.dims.chunk * cfg.dims.action)
+        self.head = mlp(
+            self.encoder.out_dim, cfg.hidden_dim, cfg.actor_layers, cfg.dims.chunk * cfg.dims.action
+        )
 
     def forward(self, groups: dict[str, torch.Tensor]) -> torch.Tensor:
         p = self.cfg.actor_reference_dropout
@@ -143,7 +148,9 @@ class Critics(nn.Module):
     def project_features(self, features: torch.Tensor) -> torch.Tensor:
         """Context half of the first head layer plus its bias, for every member: (E, B, hidden)."""
         first = self.layers[0]
-        return torch.baddbmm(first.bias, features.expand(self.members, -1, -1), first.weight[:, : features.shape[-1]])
+        return torch.baddbmm(
+            first.bias, features.expand(self.members, -1, -1), first.weight[:, : features.shape[-1]]
+        )
 
     def heads(
         self,
@@ -166,7 +173,9 @@ class Critics(nn.Module):
         n = 2 * len(names)
         members = slice(None) if n == self.members else slice(2 * first, 2 * first + n)
         if projected is None:
-            x = self.layers[0](torch.cat([features, chunk_n.flatten(1)], dim=-1).expand(n, -1, -1), members, frozen)
+            x = self.layers[0](
+                torch.cat([features, chunk_n.flatten(1)], dim=-1).expand(n, -1, -1), members, frozen
+            )
         else:
             weight = self.layers[0].weight[members, features.shape[-1] :]
             weight = weight.detach() if frozen else weight

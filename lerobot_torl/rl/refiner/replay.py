@@ -21,8 +21,8 @@ import numpy as np
 from safetensors.numpy import load_file, save_file
 
 from lerobot_torl.data.io import atomic_path, atomic_write_text
-from lerobot_torl.rl.refiner.chunks import ChunkLabels, label_chunks
 from lerobot_torl.rl.config import ContextDims
+from lerobot_torl.rl.refiner.chunks import ChunkLabels, label_chunks
 from lerobot_torl.rl.refiner.context import CONTEXT_FIELDS, ReferenceQuery, context_shapes
 
 MANIFEST = "manifest.json"
@@ -46,7 +46,10 @@ def field_specs(dims: ContextDims) -> dict[str, tuple[tuple[int, ...], type]]:
         step_valid=((k,), np.uint8),
         episode=((), np.int64),
         stage=((), np.int64),
-        actor_version=((), np.int64),  # learner step of the actor snapshot that proposed the chunk; -1 = reference
+        actor_version=(
+            (),
+            np.int64,
+        ),  # learner step of the actor snapshot that proposed the chunk; -1 = reference
         segment_end=((), np.uint8),  # 1: the last chunk before a window exit (ChunkRecord.segment_end)
     )
     return specs
@@ -75,15 +78,31 @@ class ChunkRecord:
 class ChunkReplay:
     """Growable in-memory replay of chunk rows with atomic shard persistence. Thread-safe."""
 
-    def __init__(self, dims: ContextDims, *, gamma: float, rho_int: float, directory: str | Path | None = None, initial_capacity: int = 1024):
+    def __init__(
+        self,
+        dims: ContextDims,
+        *,
+        gamma: float,
+        rho_int: float,
+        directory: str | Path | None = None,
+        initial_capacity: int = 1024,
+    ):
         self.dims = dims
         self.gamma = float(gamma)
         self.rho_int = float(rho_int)
         self.directory = Path(directory) if directory is not None else None
         self.specs = field_specs(dims)
         self._capacity = max(int(initial_capacity), 1)
-        self._data = {name: np.zeros((self._capacity, *shape), dtype=dtype) for name, (shape, dtype) in self.specs.items()}
-        self._labels = {name: np.zeros(self._capacity, dtype=np.float32 if name in ("rho", "reward", "discount") else bool) for name in LABEL_FIELDS}
+        self._data = {
+            name: np.zeros((self._capacity, *shape), dtype=dtype)
+            for name, (shape, dtype) in self.specs.items()
+        }
+        self._labels = {
+            name: np.zeros(
+                self._capacity, dtype=np.float32 if name in ("rho", "reward", "discount") else bool
+            )
+            for name in LABEL_FIELDS
+        }
         self._sampleable = np.zeros(self._capacity, dtype=bool)
         self._episode_rows: dict[int, list[int]] = {}
         self._open_episodes: set[int] = set()
@@ -120,15 +139,23 @@ class ChunkReplay:
         for name in ("a_data", "a_policy"):
             arr = np.asarray(getattr(record, name))
             if arr.shape != (n, self.dims.action):
-                raise ValueError(f"ChunkRecord.{name} has shape {arr.shape}, expected ({n}, {self.dims.action})")
+                raise ValueError(
+                    f"ChunkRecord.{name} has shape {arr.shape}, expected ({n}, {self.dims.action})"
+                )
         for name in ("step_reward", "step_terminated"):
             if len(getattr(record, name)) != n:
-                raise ValueError(f"ChunkRecord.{name} has {len(getattr(record, name))} steps, step_is_human has {n}")
+                raise ValueError(
+                    f"ChunkRecord.{name} has {len(getattr(record, name))} steps, step_is_human has {n}"
+                )
         if record.next_context is None and not record.episode_end:
-            raise ValueError("ChunkRecord.next_context may be None only on the episode's last chunk (episode_end=True)")
+            raise ValueError(
+                "ChunkRecord.next_context may be None only on the episode's last chunk (episode_end=True)"
+            )
         if record.segment_end and (record.episode_end or record.next_context is None):
-            raise ValueError("ChunkRecord.segment_end marks a window exit inside a running episode: it needs the "
-                             "next context and cannot be the episode's last chunk")
+            raise ValueError(
+                "ChunkRecord.segment_end marks a window exit inside a running episode: it needs the "
+                "next context and cannot be the episode's last chunk"
+            )
         context = record.context.validated(self.dims)
         next_context = (record.next_context or record.context).validated(self.dims)
         with self._lock:
@@ -260,7 +287,9 @@ class ChunkReplay:
         return directory
 
     @classmethod
-    def load(cls, directory: str | Path, *, gamma: float | None = None, rho_int: float | None = None) -> "ChunkReplay":
+    def load(
+        cls, directory: str | Path, *, gamma: float | None = None, rho_int: float | None = None
+    ) -> "ChunkReplay":
         """Rebuild a replay from ``directory``; episodes left open by a crash are closed."""
         directory = Path(directory)
         manifest_path = directory / MANIFEST
@@ -280,7 +309,9 @@ class ChunkReplay:
         expected_start = 0
         for shard in manifest["shards"]:
             if shard["start"] != expected_start:
-                raise ValueError(f"{manifest_path}: shard {shard['file']} starts at {shard['start']}, expected {expected_start}")
+                raise ValueError(
+                    f"{manifest_path}: shard {shard['file']} starts at {shard['start']}, expected {expected_start}"
+                )
             tensors = load_file(str(directory / shard["file"]))
             missing = sorted(set(replay.specs) - set(tensors))
             if missing:
@@ -288,7 +319,9 @@ class ChunkReplay:
             rows = slice(shard["start"], shard["end"])
             for name in replay.specs:
                 if tensors[name].shape[0] != shard["end"] - shard["start"]:
-                    raise ValueError(f"{directory / shard['file']}: column {name} has {tensors[name].shape[0]} rows, expected {shard['end'] - shard['start']}")
+                    raise ValueError(
+                        f"{directory / shard['file']}: column {name} has {tensors[name].shape[0]} rows, expected {shard['end'] - shard['start']}"
+                    )
                 replay._data[name][rows] = tensors[name]
             expected_start = shard["end"]
         replay._size = replay._saved = expected_start

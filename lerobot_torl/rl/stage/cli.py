@@ -28,9 +28,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lerobot_torl.config_errors import ConfigError, check_choice, check_dir, check_range, parse_command_or_exit
+from lerobot_torl.config_errors import (
+    ConfigError,
+    check_choice,
+    check_dir,
+    check_range,
+    parse_command_or_exit,
+)
 from lerobot_torl.rl.config import ContextDims, load_stage2_config
-from lerobot_torl.rl.stage.samples import samples_from_dataset, samples_from_features, samples_with_reference_tokens, save_features
+from lerobot_torl.rl.stage.samples import (
+    samples_from_dataset,
+    samples_from_features,
+    samples_with_reference_tokens,
+    save_features,
+)
 
 COMMANDS = ("features", "train", "eval")
 
@@ -71,31 +82,41 @@ class TorlStageConfig:
             raise ConfigError("--policy.path and --token_encoder_path go together (z_vla comes from both)")
         if command == "features":
             if not (self.dataset.root and self.policy.path and self.features_path):
-                raise ConfigError("torl-stage features needs --dataset.root, --policy.path, --token_encoder_path and "
-                                  "--features_path (the file to write)")
+                raise ConfigError(
+                    "torl-stage features needs --dataset.root, --policy.path, --token_encoder_path and "
+                    "--features_path (the file to write)"
+                )
             return
         if bool(self.dataset.root) == bool(self.features_path):
             raise ConfigError("give exactly one of --dataset.root or --features_path")
         if self.policy.path and not self.dataset.root:
-            raise ConfigError("--policy.path builds z_vla from --dataset.root's frames; a --features_path file has its own")
+            raise ConfigError(
+                "--policy.path builds z_vla from --dataset.root's frames; a --features_path file has its own"
+            )
         if command == "train" and not self.output_dir:
             raise ConfigError("torl-stage train needs --output_dir")
         if command == "eval":
             if not self.estimator_path:
-                raise ConfigError("torl-stage eval needs --estimator_path (a directory written by torl-stage train)")
+                raise ConfigError(
+                    "torl-stage eval needs --estimator_path (a directory written by torl-stage train)"
+                )
             check_dir("--estimator_path", self.estimator_path)
 
 
 def _load(cfg: TorlStageConfig, dims: ContextDims):
     if cfg.dataset.root and cfg.policy.path:
-        return samples_with_reference_tokens(cfg.dataset.root, cfg.policy.path, cfg.token_encoder_path, device=cfg.device, progress=True)
+        return samples_with_reference_tokens(
+            cfg.dataset.root, cfg.policy.path, cfg.token_encoder_path, device=cfg.device, progress=True
+        )
     if cfg.dataset.root:
         return samples_from_dataset(cfg.dataset.root, dims)
     return samples_from_features(cfg.features_path), None
 
 
 def _print_metrics(metrics: dict) -> None:
-    print(f"accuracy {metrics['accuracy']:.4f} over {metrics['num_chunks']} chunks (mean confidence {metrics['mean_confidence']:.3f})")
+    print(
+        f"accuracy {metrics['accuracy']:.4f} over {metrics['num_chunks']} chunks (mean confidence {metrics['mean_confidence']:.3f})"
+    )
     for label, acc in metrics["per_stage_accuracy"].items():
         print(f"  {label:>12s}: {'n/a' if acc is None else f'{acc:.4f}'}")
     labels = metrics["labels"]
@@ -118,23 +139,47 @@ def main(argv: list[str] | None = None) -> dict:
 def run(command: str, cfg: TorlStageConfig) -> dict:
     import torch
 
-    from lerobot_torl.rl.stage.estimator import StageEstimator, evaluate_estimator, load_estimator, save_estimator, split_episodes, train_estimator
+    from lerobot_torl.rl.stage.estimator import (
+        StageEstimator,
+        evaluate_estimator,
+        load_estimator,
+        save_estimator,
+        split_episodes,
+        train_estimator,
+    )
 
     check_choice("command", command, COMMANDS)
     if command == "features":
-        samples, _ = samples_with_reference_tokens(cfg.dataset.root, cfg.policy.path, cfg.token_encoder_path, device=cfg.device, progress=True)
+        samples, _ = samples_with_reference_tokens(
+            cfg.dataset.root, cfg.policy.path, cfg.token_encoder_path, device=cfg.device, progress=True
+        )
         save_features(samples, cfg.features_path)
-        print(json.dumps({"chunks": int(len(samples.stage)), "episodes": int(len(np.unique(samples.episode))), "z_vla": int(samples.z_vla.shape[1]),
-                          "output": str(cfg.features_path)}))
+        print(
+            json.dumps(
+                {
+                    "chunks": int(len(samples.stage)),
+                    "episodes": int(len(np.unique(samples.episode))),
+                    "z_vla": int(samples.z_vla.shape[1]),
+                    "output": str(cfg.features_path),
+                }
+            )
+        )
         return {"chunks": int(len(samples.stage))}
     if command == "train":
         torch.manual_seed(cfg.seed)
         _, _, est_cfg = load_stage2_config()
         samples, labels = _load(cfg, ContextDims(z_vla=cfg.z_vla_dim))
         z_dim = samples.z_vla.shape[1] if samples.z_vla is not None else cfg.z_vla_dim
-        est = dataclasses.replace(est_cfg, use_vla_token=cfg.use_vla_token, dims=ContextDims(z_vla=z_dim, history=samples.wrench_history.shape[1]), stage_labels=labels or est_cfg.stage_labels)
+        est = dataclasses.replace(
+            est_cfg,
+            use_vla_token=cfg.use_vla_token,
+            dims=ContextDims(z_vla=z_dim, history=samples.wrench_history.shape[1]),
+            stage_labels=labels or est_cfg.stage_labels,
+        )
         if samples.stage.max() >= len(est.stage_labels):
-            raise ValueError(f"stage label {samples.stage.max()} is outside the {len(est.stage_labels)} configured labels {est.stage_labels}")
+            raise ValueError(
+                f"stage label {samples.stage.max()} is outside the {len(est.stage_labels)} configured labels {est.stage_labels}"
+            )
         train, held = split_episodes(samples.episode, cfg.held_out, seed=cfg.seed)
         model = StageEstimator(est)
         train_estimator(model, samples.select(train), epochs=cfg.epochs, seed=cfg.seed, progress=True)

@@ -33,7 +33,14 @@ class StageSamples:
     episode: np.ndarray  # (N,) int
 
     def select(self, mask: np.ndarray) -> "StageSamples":
-        return StageSamples(self.proprio[mask], self.wrench[mask], self.wrench_history[mask], None if self.z_vla is None else self.z_vla[mask], self.stage[mask], self.episode[mask])
+        return StageSamples(
+            self.proprio[mask],
+            self.wrench[mask],
+            self.wrench_history[mask],
+            None if self.z_vla is None else self.z_vla[mask],
+            self.stage[mask],
+            self.episode[mask],
+        )
 
 
 class StageEstimator(nn.Module):
@@ -45,7 +52,9 @@ class StageEstimator(nn.Module):
         self.wrench_proj = nn.Sequential(nn.Linear(d.wrench * (1 + d.history), m), nn.LayerNorm(m))
         self.vla_proj = nn.Sequential(nn.Linear(d.z_vla, m), nn.LayerNorm(m)) if cfg.use_vla_token else None
         self.position = nn.Parameter(torch.zeros(cfg.window, m))
-        layer = nn.TransformerEncoderLayer(m, cfg.num_heads, dim_feedforward=2 * m, dropout=0.0, batch_first=True, norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            m, cfg.num_heads, dim_feedforward=2 * m, dropout=0.0, batch_first=True, norm_first=True
+        )
         self.temporal = nn.TransformerEncoder(layer, cfg.num_layers, enable_nested_tensor=False)
         self.head = nn.Sequential(nn.LayerNorm(m), nn.Linear(m, len(cfg.stage_labels)))
         for name in ("proprio", "wrench", "z"):
@@ -67,12 +76,18 @@ class StageEstimator(nn.Module):
     @torch.no_grad()
     def fit_normalizer(self, samples: StageSamples) -> None:
         wrench = self.wrench_context(samples.wrench, samples.wrench_history)
-        pairs = [("proprio", samples.proprio), ("wrench", wrench)] + ([("z", samples.z_vla)] if self.vla_proj is not None else [])
+        pairs = [("proprio", samples.proprio), ("wrench", wrench)] + (
+            [("z", samples.z_vla)] if self.vla_proj is not None else []
+        )
         for name, x in pairs:
             getattr(self, f"{name}_mean").copy_(torch.as_tensor(x.mean(0), dtype=torch.float32))
-            getattr(self, f"{name}_std").copy_(torch.as_tensor(np.maximum(x.std(0), 1e-3), dtype=torch.float32))
+            getattr(self, f"{name}_std").copy_(
+                torch.as_tensor(np.maximum(x.std(0), 1e-3), dtype=torch.float32)
+            )
 
-    def forward(self, proprio: torch.Tensor, wrench_ctx: torch.Tensor, z_vla: torch.Tensor | None, pad: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, proprio: torch.Tensor, wrench_ctx: torch.Tensor, z_vla: torch.Tensor | None, pad: torch.Tensor
+    ) -> torch.Tensor:
         """Inputs (B, W, ·) oldest first, ``pad`` (B, W) True where no chunk exists yet -> logits (B, S)."""
         x = self.proprio_proj((proprio - self.proprio_mean) / self.proprio_std)
         x = x + self.wrench_proj((wrench_ctx - self.wrench_mean) / self.wrench_std)
@@ -117,12 +132,23 @@ def _tensors(windows: dict[str, np.ndarray], rows: np.ndarray) -> tuple:
     return f("proprio"), f("wrench"), z, torch.as_tensor(windows["pad"][rows])
 
 
-def train_estimator(model: StageEstimator, samples: StageSamples, *, epochs: int = 30, batch_size: int = 256, lr: float = 1e-3, seed: int = 0, progress: bool = False) -> list[float]:
+def train_estimator(
+    model: StageEstimator,
+    samples: StageSamples,
+    *,
+    epochs: int = 30,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    seed: int = 0,
+    progress: bool = False,
+) -> list[float]:
     """Cross-entropy on the stage label of each window's newest chunk; returns per-epoch mean loss."""
     from tqdm import tqdm
 
     if model.vla_proj is not None and samples.z_vla is None:
-        raise ValueError("estimator.use_vla_token is on but the samples carry no z_vla: build them from the reference (torl-stage --policy.path/--token_encoder_path, or a --features_path file with z_vla) or train with --use_vla_token=false")
+        raise ValueError(
+            "estimator.use_vla_token is on but the samples carry no z_vla: build them from the reference (torl-stage --policy.path/--token_encoder_path, or a --features_path file with z_vla) or train with --use_vla_token=false"
+        )
     model.fit_normalizer(samples)
     windows = make_windows(samples, model.cfg.window)
     labels = torch.as_tensor(windows["stage"], dtype=torch.long)
@@ -153,7 +179,10 @@ def evaluate_estimator(model: StageEstimator, samples: StageSamples) -> dict:
     labels = model.cfg.stage_labels
     confusion = np.zeros((len(labels), len(labels)), dtype=np.int64)
     np.add.at(confusion, (samples.stage, pred), 1)
-    per_stage = {labels[i]: (float(confusion[i, i] / confusion[i].sum()) if confusion[i].sum() else None) for i in range(len(labels))}
+    per_stage = {
+        labels[i]: (float(confusion[i, i] / confusion[i].sum()) if confusion[i].sum() else None)
+        for i in range(len(labels))
+    }
     return {
         "accuracy": float((pred == samples.stage).mean()),
         "per_stage_accuracy": per_stage,
@@ -164,7 +193,9 @@ def evaluate_estimator(model: StageEstimator, samples: StageSamples) -> dict:
     }
 
 
-def split_episodes(episodes: np.ndarray, held_out_fraction: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def split_episodes(
+    episodes: np.ndarray, held_out_fraction: float, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Boolean masks (train, held_out) splitting whole episodes."""
     unique = np.unique(episodes)
     if len(unique) < 2:
@@ -180,7 +211,9 @@ def save_estimator(model: StageEstimator, out_dir: str | Path, metrics: dict | N
     out_dir = Path(out_dir)
     with staged_output(out_dir, overwrite=True) as staging:  # a crash mid-write keeps the previous estimator
         staging.mkdir()
-        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(staging / "model.safetensors"))
+        save_file(
+            {k: v.contiguous() for k, v in model.state_dict().items()}, str(staging / "model.safetensors")
+        )
         (staging / "config.json").write_text(json.dumps(asdict(model.cfg), indent=1))
         if metrics is not None:
             (staging / "metrics.json").write_text(json.dumps(metrics, indent=1))
@@ -211,9 +244,13 @@ class OnlineStageRouter:
         self.gate.reset()
 
     @torch.no_grad()
-    def route(self, proprio: np.ndarray, wrench: np.ndarray, wrench_history: np.ndarray, z_vla: np.ndarray | None) -> tuple[str, str, float]:
+    def route(
+        self, proprio: np.ndarray, wrench: np.ndarray, wrench_history: np.ndarray, z_vla: np.ndarray | None
+    ) -> tuple[str, str, float]:
         w = self.model.cfg.window
-        self._buffer = (self._buffer + [(proprio, StageEstimator.wrench_context(wrench, wrench_history), z_vla)])[-w:]
+        self._buffer = (
+            self._buffer + [(proprio, StageEstimator.wrench_context(wrench, wrench_history), z_vla)]
+        )[-w:]
         n = len(self._buffer)
         pad = np.ones((1, w), dtype=bool)
         pad[0, w - n :] = False
@@ -225,6 +262,11 @@ class OnlineStageRouter:
             p[0, w - n + i], wc[0, w - n + i] = pi, wi
             if z is not None:
                 z[0, w - n + i] = zi
-        label, conf = self.model.predict(torch.from_numpy(p), torch.from_numpy(wc), None if z is None else torch.from_numpy(z), torch.from_numpy(pad))
+        label, conf = self.model.predict(
+            torch.from_numpy(p),
+            torch.from_numpy(wc),
+            None if z is None else torch.from_numpy(z),
+            torch.from_numpy(pad),
+        )
         name = self.model.cfg.stage_labels[int(label[0])]
         return self.gate.update(name, float(conf[0])), name, float(conf[0])

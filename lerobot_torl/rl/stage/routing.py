@@ -14,9 +14,11 @@ from lerobot_torl.rl.refiner.context import ReferenceQuery
 
 ROUTINGS = ("estimator", "ground_truth")
 # Said by torl-online's config check and by building the twin's env, whichever meets a routing-less config first.
-ROUTING_REQUIRED = ("--env.type=torl_latchbox routes the refiner by the stage estimator + route gate, as the deployed "
-                    "torl policy does: give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth "
-                    "to route by the twin's stage label (diagnosis only)")
+ROUTING_REQUIRED = (
+    "--env.type=torl_latchbox routes the refiner by the stage estimator + route gate, as the deployed "
+    "torl policy does: give --env.estimator_path=<torl-stage output>, or --env.routing=ground_truth "
+    "to route by the twin's stage label (diagnosis only)"
+)
 
 
 class EstimatorRoutedReference:
@@ -34,7 +36,9 @@ class EstimatorRoutedReference:
 
     def query(self, obs: dict[str, Any]) -> ReferenceQuery:
         query = self.reference.query(obs)
-        route, label, confidence = self.router.route(query.proprio, query.wrench, query.wrench_history, query.z_vla if self.use_vla_token else None)
+        route, label, confidence = self.router.route(
+            query.proprio, query.wrench, query.wrench_history, query.z_vla if self.use_vla_token else None
+        )
         obs["in_window"] = route == self.stage
         obs["stage_index"] = self.labels.index(label)
         obs["route_confidence"] = confidence
@@ -49,8 +53,14 @@ def make_stage_router(estimator_path: str, stage: str, z_vla_width: int, flag: s
     estimator = load_estimator(estimator_path)
     est = estimator.cfg
     if stage not in est.stage_labels:
-        raise ValueError(f"--stage={stage} is not one of the labels of the estimator at {flag}={estimator_path}: {list(est.stage_labels)}")
+        raise ValueError(
+            f"--stage={stage} is not one of the labels of the estimator at {flag}={estimator_path}: {list(est.stage_labels)}"
+        )
     if est.use_vla_token and est.dims.z_vla != z_vla_width:
-        raise ValueError(f"the estimator at {flag}={estimator_path} reads z_vla of width {est.dims.z_vla}, the reference gives {z_vla_width}")
-    gate = RouteGate(default_route_map(est.stage_labels, (stage,)), est.confidence_threshold, est.consecutive_chunks)
+        raise ValueError(
+            f"the estimator at {flag}={estimator_path} reads z_vla of width {est.dims.z_vla}, the reference gives {z_vla_width}"
+        )
+    gate = RouteGate(
+        default_route_map(est.stage_labels, (stage,)), est.confidence_threshold, est.consecutive_chunks
+    )
     return OnlineStageRouter(estimator, gate)

@@ -32,7 +32,10 @@ def _dataset_chunks(root: str | Path, dims: ContextDims):
     info = io.read_info(root)
     labels = tuple(schema.stage_labels_of(info.get("features", {})))
     state, wrench = cols[schema.STATE].astype(np.float32), cols[schema.WRENCH].astype(np.float32)
-    stage, episode = cols[schema.STAGE].reshape(-1).astype(np.int64), cols["episode_index"].reshape(-1).astype(np.int64)
+    stage, episode = (
+        cols[schema.STAGE].reshape(-1).astype(np.int64),
+        cols["episode_index"].reshape(-1).astype(np.int64),
+    )
     starts = []
     for ep in np.unique(episode):
         starts.extend(np.flatnonzero(episode == ep)[:: dims.chunk])
@@ -40,14 +43,25 @@ def _dataset_chunks(root: str | Path, dims: ContextDims):
     # The same J-sample history (HISTORY_SPACING_S apart, clamped at the episode start) the reference is trained on.
     from lerobot_torl.data.wrench import HISTORY_SPACING_S, WrenchWindowTable
 
-    table = WrenchWindowTable({"index": cols["index"], "episode_index": episode, schema.WRENCH: wrench},
-                              fps=float(info["fps"]), history_len=dims.history, history_window_s=HISTORY_SPACING_S * dims.history)
+    table = WrenchWindowTable(
+        {"index": cols["index"], "episode_index": episode, schema.WRENCH: wrench},
+        fps=float(info["fps"]),
+        history_len=dims.history,
+        history_window_s=HISTORY_SPACING_S * dims.history,
+    )
     hist = table.windows(cols["index"][t]).history
     return StageSamples(state[t], wrench[t], hist, None, stage[t], episode[t]), labels, cols["index"][t]
 
 
-def samples_with_reference_tokens(root: str | Path, reference_path: str, token_encoder_path: str, *, device: str = "cpu",
-                                  progress: bool = False, episodes=None):
+def samples_with_reference_tokens(
+    root: str | Path,
+    reference_path: str,
+    token_encoder_path: str,
+    *,
+    device: str = "cpu",
+    progress: bool = False,
+    episodes=None,
+):
     """The dataset's chunk samples with z_vla from the frozen reference: one ``reference_query`` per chunk on
     its first frame (images, state, wrench, task) and the same wrench history the sample carries.
     ``episodes`` (episode indices) keeps only those episodes' chunks (fewer queries)."""
@@ -68,7 +82,11 @@ def samples_with_reference_tokens(root: str | Path, reference_path: str, token_e
     with torch.no_grad():
         for row, frame in enumerate(tqdm(index, desc="reference queries", disable=not progress)):
             item = dataset[int(frame)]
-            raw = {k: v[None] for k, v in item.items() if k.startswith("observation.") and isinstance(v, torch.Tensor)}
+            raw = {
+                k: v[None]
+                for k, v in item.items()
+                if k.startswith("observation.") and isinstance(v, torch.Tensor)
+            }
             raw["task"] = [item["task"]]
             z_vla[row] = reference.query_lerobot(raw, samples.wrench_history[row]).z_vla
     samples.z_vla = z_vla
@@ -80,8 +98,13 @@ def save_features(samples, path: str | Path) -> Path:
     from safetensors.numpy import save_file
 
     path = Path(path)
-    tensors = {"proprio": samples.proprio, "wrench": samples.wrench, "wrench_history": samples.wrench_history,
-               "stage": samples.stage.astype(np.int64), "episode": samples.episode.astype(np.int64)}
+    tensors = {
+        "proprio": samples.proprio,
+        "wrench": samples.wrench,
+        "wrench_history": samples.wrench_history,
+        "stage": samples.stage.astype(np.int64),
+        "episode": samples.episode.astype(np.int64),
+    }
     if samples.z_vla is not None:
         tensors["z_vla"] = samples.z_vla
     with atomic_path(path) as tmp:
@@ -99,4 +122,11 @@ def samples_from_features(path: str | Path):
     missing = [k for k in needed if k not in data]
     if missing:
         raise ValueError(f"{path}: missing tensors {missing}; expected {list(needed)} (+ z_vla)")
-    return StageSamples(data["proprio"], data["wrench"], data["wrench_history"], data.get("z_vla"), data["stage"].astype(np.int64), data["episode"].astype(np.int64))
+    return StageSamples(
+        data["proprio"],
+        data["wrench"],
+        data["wrench_history"],
+        data.get("z_vla"),
+        data["stage"].astype(np.int64),
+        data["episode"].astype(np.int64),
+    )

@@ -13,7 +13,12 @@ The device classes load lazily: LeRobot's plugin loader imports the config modul
 here only when a run asks for them (they need python-can and pyserial, the ``[hardware]`` extra).
 """
 
-_LAZY = {"PiperPikaFakeRig": "rig", "PiperPikaTeleopFakeRig": "rig", "FakeCamera": "camera", "FakeCameraConfig": "camera"}
+_LAZY = {
+    "PiperPikaFakeRig": "rig",
+    "PiperPikaTeleopFakeRig": "rig",
+    "FakeCamera": "camera",
+    "FakeCameraConfig": "camera",
+}
 
 
 def __getattr__(name: str):

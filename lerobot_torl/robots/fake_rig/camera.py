@@ -38,7 +38,9 @@ class FakeCamera(Camera):
     def read(self) -> np.ndarray:
         self.frames_read += 1
         row = (np.arange(self.config.width, dtype=np.int64) + self.frames_read) % 256
-        return np.broadcast_to(row[None, :, None], (self.config.height, self.config.width, 3)).astype(np.uint8)
+        return np.broadcast_to(row[None, :, None], (self.config.height, self.config.width, 3)).astype(
+            np.uint8
+        )
 
     def async_read(self, timeout_ms: float = 200) -> np.ndarray:
         return self.read()

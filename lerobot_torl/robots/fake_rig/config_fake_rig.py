@@ -25,7 +25,10 @@ def _fake_cameras() -> dict[str, CameraConfig]:
 
 def _fake_pads() -> dict[str, TactileSensorConfig]:
     # A light constant squeeze, so the wrench columns are not all zero; 0.1 s: the real pads' staleness limit.
-    return {"left": FakeTactileConfig(fz=1.0, stale_after_s=0.1), "right": FakeTactileConfig(fz=0.8, stale_after_s=0.1)}
+    return {
+        "left": FakeTactileConfig(fz=1.0, stale_after_s=0.1),
+        "right": FakeTactileConfig(fz=0.8, stale_after_s=0.1),
+    }
 
 
 @RobotConfig.register_subclass("piper_pika_fake_rig")

@@ -34,8 +34,15 @@ MILLIDEG_PER_RAD = 1000.0 * 180.0 / math.pi
 
 
 class FakePiper:
-    def __init__(self, channel: str, initial_rad=(0.0,) * 6, rate_hz: float = 200.0, max_speed_rad_s: float = 2.0,
-                 enable_on_request: bool = True, leader: bool = False):
+    def __init__(
+        self,
+        channel: str,
+        initial_rad=(0.0,) * 6,
+        rate_hz: float = 200.0,
+        max_speed_rad_s: float = 2.0,
+        enable_on_request: bool = True,
+        leader: bool = False,
+    ):
         self.channel = channel
         self.joints_mdeg = [int(round(v * MILLIDEG_PER_RAD)) for v in initial_rad]
         self.target_mdeg: list[int] | None = None
@@ -54,7 +61,10 @@ class FakePiper:
         self._lock = threading.Lock()
         self._bus = can.interface.Bus(channel=channel, interface="virtual")
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._rx, daemon=True), threading.Thread(target=self._tx, daemon=True)]
+        self._threads = [
+            threading.Thread(target=self._rx, daemon=True),
+            threading.Thread(target=self._tx, daemon=True),
+        ]
         for th in self._threads:
             th.start()
 
@@ -69,7 +79,12 @@ class FakePiper:
                 self.received.append(msg)
                 aid, data = msg.arbitration_id, bytes(msg.data)
                 if aid == 0x151:
-                    self.ctrl_mode, _move, self.speed_percent, self.mit_mode = data[0], data[1], data[2], data[3]
+                    self.ctrl_mode, _move, self.speed_percent, self.mit_mode = (
+                        data[0],
+                        data[1],
+                        data[2],
+                        data[3],
+                    )
                 elif aid in (0x155, 0x156, 0x157):
                     partial[aid] = struct.unpack(">ii", data[:8])
                     if aid == 0x157 and 0x155 in partial and 0x156 in partial:
@@ -114,7 +129,8 @@ class FakePiper:
             return
         max_step = self.max_speed_mdeg_s * dt
         self.joints_mdeg = [
-            int(round(j + max(-max_step, min(max_step, t - j)))) for j, t in zip(self.joints_mdeg, self.target_mdeg)
+            int(round(j + max(-max_step, min(max_step, t - j))))
+            for j, t in zip(self.joints_mdeg, self.target_mdeg)
         ]
 
     def _send(self, aid: int, data: bytes) -> None:
@@ -135,7 +151,9 @@ class FakePiper:
 
     def last_target_rad(self) -> list[float] | None:
         with self._lock:
-            return None if not self.joint_commands else [v / MILLIDEG_PER_RAD for v in self.joint_commands[-1]]
+            return (
+                None if not self.joint_commands else [v / MILLIDEG_PER_RAD for v in self.joint_commands[-1]]
+            )
 
     def close(self) -> None:
         self._stop.set()
@@ -166,7 +184,12 @@ class FakePikaDevice:
 
     def _telemetry(self) -> bytes:
         if self.kind == "sense":
-            body = json.dumps({"AS5047": {"angle": self.motor_angle * 57.2958, "rad": self.motor_angle}, "Command": self.command_button})
+            body = json.dumps(
+                {
+                    "AS5047": {"angle": self.motor_angle * 57.2958, "rad": self.motor_angle},
+                    "Command": self.command_button,
+                }
+            )
             return body.encode()
         # The vendor firmware's layout: CRLF inside the object and a trailing comma before a brace.
         return (

@@ -48,10 +48,14 @@ class FakeRig:
                 cls._instance = cls(follower_channel or FOLLOWER_CHANNEL, leader_channel or LEADER_CHANNEL)
                 atexit.register(cls._instance.close)
             rig = cls._instance
-        for flag, asked, running in (("--robot.can_name", follower_channel, rig.follower_channel),
-                                     ("--teleop.leader_can_name", leader_channel, rig.leader_channel)):
+        for flag, asked, running in (
+            ("--robot.can_name", follower_channel, rig.follower_channel),
+            ("--teleop.leader_can_name", leader_channel, rig.leader_channel),
+        ):
             if asked is not None and asked != running:
-                raise ValueError(f"{flag}={asked}: the fake rig of this process runs on {running}; leave the flag out")
+                raise ValueError(
+                    f"{flag}={asked}: the fake rig of this process runs on {running}; leave the flag out"
+                )
         return rig
 
     def _sway_leader(self) -> None:
@@ -59,7 +63,9 @@ class FakeRig:
         start = time.monotonic()
         while not self._stop.wait(0.02):
             phase = 2 * math.pi * (time.monotonic() - start) / SWAY_PERIOD_S
-            self.leader.set_joints_rad([q + a * math.sin(phase) for q, a in zip(LEADER_START_RAD, SWAY_RAD, strict=True)])
+            self.leader.set_joints_rad(
+                [q + a * math.sin(phase) for q, a in zip(LEADER_START_RAD, SWAY_RAD, strict=True)]
+            )
 
     def close(self) -> None:
         self._stop.set()

@@ -98,11 +98,15 @@ class PiperPikaSettings:
 
     def __post_init__(self) -> None:
         if sorted(self.tactile) != sorted(PADS):
-            raise ConfigError(f"tactile must configure exactly the pads {list(PADS)}, got {sorted(self.tactile)}")
+            raise ConfigError(
+                f"tactile must configure exactly the pads {list(PADS)}, got {sorted(self.tactile)}"
+            )
         if not 0 <= self.speed_percent <= 100:
             raise ConfigError(f"speed_percent must be within 0..100, got {self.speed_percent}")
         if self.stale_wrench_policy not in ("hold", "raise"):
-            raise ConfigError(f"stale_wrench_policy must be 'hold' or 'raise', got '{self.stale_wrench_policy}'")
+            raise ConfigError(
+                f"stale_wrench_policy must be 'hold' or 'raise', got '{self.stale_wrench_policy}'"
+            )
         for name in ("joint_limits_lower", "joint_limits_upper", "rest_pose"):
             value = getattr(self, name)
             if value is not None and len(value) != len(JOINT_NAMES):
@@ -123,7 +127,9 @@ class PiperPikaSettings:
         if self.joint_limits_upper is not None:
             upper = np.minimum(upper, self.joint_limits_upper)
         if np.any(lower > upper):
-            raise ValueError(f"joint limits are empty after intersection: lower {lower.tolist()} > upper {upper.tolist()}")
+            raise ValueError(
+                f"joint limits are empty after intersection: lower {lower.tolist()} > upper {upper.tolist()}"
+            )
         return lower, upper
 
 
@@ -146,7 +152,12 @@ def _from_sdk(millideg: int) -> float:
 class PiperPikaDriver:
     """The rig without LeRobot. ``cameras`` are objects with connect()/async_read()/disconnect()."""
 
-    def __init__(self, settings: PiperPikaSettings, cameras: dict[str, Any] | None = None, tactile_source: Any | None = None):
+    def __init__(
+        self,
+        settings: PiperPikaSettings,
+        cameras: dict[str, Any] | None = None,
+        tactile_source: Any | None = None,
+    ):
         self.settings = settings
         self.cameras = dict(cameras or {})
         self.lower, self.upper = settings.joint_limits()
@@ -202,7 +213,9 @@ class PiperPikaDriver:
                     pass
             raise
         self._connected = True
-        logger.info("piper_pika connected (CAN %s, gripper %s)", self.settings.can_name, self.settings.gripper_port)
+        logger.info(
+            "piper_pika connected (CAN %s, gripper %s)", self.settings.can_name, self.settings.gripper_port
+        )
 
     def _connect_arm(self) -> None:
         from piper_sdk import C_PiperInterface_V2
@@ -212,8 +225,12 @@ class PiperPikaDriver:
         try:
             # piper_sdk caches one interface object per CAN name. The bus is created explicitly so the
             # python-can interface (socketcan / slcan / virtual) is ours to choose.
-            self.piper = C_PiperInterface_V2(can_name=s.can_name, judge_flag=socketcan and s.can_check_port, can_auto_init=False)
-            self.piper.CreateCanBus(s.can_name, bustype=s.can_interface, judge_flag=socketcan and s.can_check_port)
+            self.piper = C_PiperInterface_V2(
+                can_name=s.can_name, judge_flag=socketcan and s.can_check_port, can_auto_init=False
+            )
+            self.piper.CreateCanBus(
+                s.can_name, bustype=s.can_interface, judge_flag=socketcan and s.can_check_port
+            )
             self.piper.ConnectPort(can_init=True, piper_init=socketcan, start_thread=True)
         except Exception as exc:  # noqa: BLE001
             raise PiperPikaError(
@@ -272,7 +289,9 @@ class PiperPikaDriver:
                 self.gripper.disable()
             elif s.disable_on_disconnect:
                 # Motors off away from rest would let the arm fall: leave it holding its pose.
-                logger.warning("piper_pika: arm not at rest; leaving motors enabled (disable by hand once supported)")
+                logger.warning(
+                    "piper_pika: arm not at rest; leaving motors enabled (disable by hand once supported)"
+                )
         finally:
             for camera in self.cameras.values():
                 try:
@@ -359,7 +378,9 @@ class PiperPikaDriver:
     def send_action(self, action: dict[str, float]) -> dict[str, float]:
         self._require_connected()
         if self._estopped:
-            raise EmergencyStopError("emergency stop engaged: call resume() (after checking the scene) before moving")
+            raise EmergencyStopError(
+                "emergency stop engaged: call resume() (after checking the scene) before moving"
+            )
         missing = [k for k in STATE_NAMES if k not in action]
         if missing:
             raise KeyError(f"piper_pika action lacks {missing}; expected keys {list(STATE_NAMES)} (rad, m)")
@@ -420,7 +441,9 @@ class PiperPikaDriver:
         if not self._guard_active and force > limit:
             self._guard_active = True
             self.guard_events.append(GuardEvent(time.monotonic(), pad, force, "engaged"))
-            logger.warning("piper_pika wrench guard: pad '%s' force %.1f N > %.1f N; holding pose", pad, force, limit)
+            logger.warning(
+                "piper_pika wrench guard: pad '%s' force %.1f N > %.1f N; holding pose", pad, force, limit
+            )
         elif self._guard_active and force < limit * self.settings.wrench_guard_release_ratio:
             self._guard_active = False
             self.guard_events.append(GuardEvent(time.monotonic(), pad, force, "released"))

@@ -223,7 +223,9 @@ class PikaSerialDevice:
     def telemetry(self) -> PikaTelemetry:
         with self._lock:
             t = self._telemetry
-            return PikaTelemetry(t.t, dict(t.motor), dict(t.motor_status), dict(t.encoder), t.command, t.version)
+            return PikaTelemetry(
+                t.t, dict(t.motor), dict(t.motor_status), dict(t.encoder), t.command, t.version
+            )
 
     def age(self) -> float:
         with self._lock:

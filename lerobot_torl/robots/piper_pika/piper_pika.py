@@ -29,15 +29,15 @@ class PiperPika(Robot):
 
     @cached_property
     def observation_features(self) -> dict:
-        features: dict = {name: float for name in STATE_NAMES}
-        features.update({name: float for name in WRENCH_NAMES})
+        features: dict = dict.fromkeys(STATE_NAMES, float)
+        features.update(dict.fromkeys(WRENCH_NAMES, float))
         for name, cam in self.config.cameras.items():
             features[name] = (cam.height, cam.width, 3)
         return features
 
     @cached_property
     def action_features(self) -> dict:
-        return {name: float for name in STATE_NAMES}
+        return dict.fromkeys(STATE_NAMES, float)
 
     @property
     def is_connected(self) -> bool:

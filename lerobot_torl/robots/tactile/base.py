@@ -132,7 +132,9 @@ class TactileSensor(abc.ABC):
         wrench = np.asarray(frame.wrench, dtype=np.float32).reshape(WRENCH_DIM)
         with self._lock:
             self._history.append(
-                TactileFrame(frame.t, taxels - self._offset_taxels, wrench - self._offset_wrench, frame.device_t)
+                TactileFrame(
+                    frame.t, taxels - self._offset_taxels, wrench - self._offset_wrench, frame.device_t
+                )
             )
             self._lock.notify_all()
 
@@ -184,7 +186,9 @@ class TactileSensor(abc.ABC):
             if i == 0:
                 raise StaleTactileError(
                     f"tactile pad '{self.pad}' has no sample at or before t={t:.3f} "
-                    f"(history starts at {times[0]:.3f})" if times else f"tactile pad '{self.pad}' has no sample"
+                    f"(history starts at {times[0]:.3f})"
+                    if times
+                    else f"tactile pad '{self.pad}' has no sample"
                 )
             return self._history[i - 1]
 
@@ -204,8 +208,14 @@ class TactileSensor(abc.ABC):
         now = time.monotonic() if now is None else now
         age = self.age(now)
         if not self._connected or age > self.config.stale_after_s:
-            why = "is disconnected" if not self._connected else (
-                f"reader stopped ({self._error})" if self._error is not None else f"newest sample is {age * 1000:.0f} ms old"
+            why = (
+                "is disconnected"
+                if not self._connected
+                else (
+                    f"reader stopped ({self._error})"
+                    if self._error is not None
+                    else f"newest sample is {age * 1000:.0f} ms old"
+                )
             )
             raise StaleTactileError(
                 f"tactile pad '{self.pad}' {why} (limit {self.config.stale_after_s * 1000:.0f} ms); check the pad's cable/port"
@@ -234,17 +244,28 @@ class TactileSensor(abc.ABC):
         with self._lock:
             frames = [f for f in self._history if f.t >= start]
             if not frames:
-                raise StaleTactileError(f"tactile pad '{self.pad}': no sample during the {duration_s} s tare window")
-            new_taxels = (np.mean([f.taxels for f in frames], axis=0) + self._offset_taxels).astype(np.float32)
-            new_wrench = (np.mean([f.wrench for f in frames], axis=0) + self._offset_wrench).astype(np.float32)
+                raise StaleTactileError(
+                    f"tactile pad '{self.pad}': no sample during the {duration_s} s tare window"
+                )
+            new_taxels = (np.mean([f.taxels for f in frames], axis=0) + self._offset_taxels).astype(
+                np.float32
+            )
+            new_wrench = (np.mean([f.wrench for f in frames], axis=0) + self._offset_wrench).astype(
+                np.float32
+            )
             # Re-express the stored history with the new offset so no read returns an un-tared sample.
             shift_taxels, shift_wrench = self._offset_taxels - new_taxels, self._offset_wrench - new_wrench
             self._history = deque(
-                (TactileFrame(f.t, f.taxels + shift_taxels, f.wrench + shift_wrench, f.device_t) for f in self._history),
+                (
+                    TactileFrame(f.t, f.taxels + shift_taxels, f.wrench + shift_wrench, f.device_t)
+                    for f in self._history
+                ),
                 maxlen=self._history.maxlen,
             )
             self._offset_taxels, self._offset_wrench = new_taxels, new_wrench
-        logger.info("tactile pad '%s' tared: wrench offset %s", self.pad, np.round(self._offset_wrench, 3).tolist())
+        logger.info(
+            "tactile pad '%s' tared: wrench offset %s", self.pad, np.round(self._offset_wrench, 3).tolist()
+        )
 
     @property
     def offset(self) -> tuple[np.ndarray, np.ndarray]:
@@ -253,7 +274,9 @@ class TactileSensor(abc.ABC):
 
     def set_offset(self, taxels: np.ndarray, wrench: np.ndarray) -> None:
         """Restore a tare stored from an earlier session."""
-        self._offset_taxels = np.asarray(taxels, dtype=np.float32).reshape(self.config.rows, self.config.cols, 3)
+        self._offset_taxels = np.asarray(taxels, dtype=np.float32).reshape(
+            self.config.rows, self.config.cols, 3
+        )
         self._offset_wrench = np.asarray(wrench, dtype=np.float32).reshape(WRENCH_DIM)
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import draccus
 
 from lerobot_torl.config_errors import ConfigError
+
 # A sensor whose newest sample is older than this is stale; the issue requires detection within 100 ms.
 MAX_STALE_AFTER_S = 0.1
 

@@ -27,4 +27,6 @@ def make_tactile_sensor(config: TactileSensorConfig, pad: str, source: Any | Non
         from lerobot_torl.robots.tactile.fake import FakeTactileSensor
 
         return FakeTactileSensor(config, pad)
-    raise ValueError(f"unknown tactile backend '{kind}'; expected one of {sorted(TactileSensorConfig.get_known_choices())}")
+    raise ValueError(
+        f"unknown tactile backend '{kind}'; expected one of {sorted(TactileSensorConfig.get_known_choices())}"
+    )

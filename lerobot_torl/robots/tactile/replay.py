@@ -44,7 +44,9 @@ class ReplayTactileSensor(TactileSensor):
         from lerobot_torl.data.io import DatasetError, load_columns, read_info
 
         if self.config.root is None:
-            raise TactileError("replay tactile backend needs a dataset: set --...tactile.<pad>.root=<dataset dir>")
+            raise TactileError(
+                "replay tactile backend needs a dataset: set --...tactile.<pad>.root=<dataset dir>"
+            )
         root = Path(self.config.root).expanduser()
         try:
             info = read_info(root)
@@ -60,7 +62,9 @@ class ReplayTactileSensor(TactileSensor):
             keep = data["episode_index"] == self.config.episode
             if not keep.any():
                 episodes = sorted(set(data["episode_index"].tolist()))
-                raise TactileError(f"{root}: episode {self.config.episode} not found; episodes are {episodes}")
+                raise TactileError(
+                    f"{root}: episode {self.config.episode} not found; episodes are {episodes}"
+                )
         self._wrench = np.asarray(data[column][keep][:, indices], dtype=np.float32)
         n = len(self._wrench)
         shape = (n, self.config.rows, self.config.cols, 3)
@@ -89,4 +93,6 @@ class ReplayTactileSensor(TactileSensor):
             if not self.config.loop:
                 return None  # the recording ended: the pad goes silent and turns stale
             i %= n
-        return TactileFrame(t=now, taxels=self._taxels[i], wrench=self._wrench[i], device_t=i / self._dataset_fps)
+        return TactileFrame(
+            t=now, taxels=self._taxels[i], wrench=self._wrench[i], device_t=i / self._dataset_fps
+        )

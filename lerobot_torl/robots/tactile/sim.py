@@ -85,4 +85,8 @@ class SimTactileSensor(TactileSensor):
         if self.pad not in pads:
             raise TactileError(f"sim tactile source returned pads {sorted(pads)}, not '{self.pad}'")
         taxels, wrench = pads[self.pad]
-        return TactileFrame(t=time.monotonic(), taxels=np.array(taxels, dtype=np.float32), wrench=np.array(wrench, dtype=np.float32))
+        return TactileFrame(
+            t=time.monotonic(),
+            taxels=np.array(taxels, dtype=np.float32),
+            wrench=np.array(wrench, dtype=np.float32),
+        )

@@ -55,7 +55,9 @@ class TactaSensor(TactileSensor):
             ) from exc
         device_class = getattr(sdk, "TactaDevice", None)
         if device_class is None:
-            raise TactileError(f"Tacta SDK module '{self.config.sdk_module}' has no TactaDevice; expected {EXPECTED_INTERFACE}")
+            raise TactileError(
+                f"Tacta SDK module '{self.config.sdk_module}' has no TactaDevice; expected {EXPECTED_INTERFACE}"
+            )
         device = device_class(self.config.device, self.config.baud_rate)
         try:
             device.open()
@@ -72,7 +74,9 @@ class TactaSensor(TactileSensor):
         if raw is None:
             return None
         try:
-            taxels = np.asarray(raw["taxels"], dtype=np.float32).reshape(self.config.rows, self.config.cols, 3)
+            taxels = np.asarray(raw["taxels"], dtype=np.float32).reshape(
+                self.config.rows, self.config.cols, 3
+            )
             wrench = np.asarray(raw["wrench"], dtype=np.float32).reshape(6)
         except (KeyError, ValueError) as exc:
             raise TactileError(

@@ -120,7 +120,9 @@ class TerminalKeyboardInput(QueueInput):
         try:
             self._fd = os.open(self.tty_path, os.O_RDONLY | os.O_NONBLOCK)
         except OSError as exc:
-            raise RuntimeError(f"terminal takeover input cannot open {self.tty_path} ({exc}); run from a terminal") from exc
+            raise RuntimeError(
+                f"terminal takeover input cannot open {self.tty_path} ({exc}); run from a terminal"
+            ) from exc
         if os.isatty(self._fd):
             self._saved = termios.tcgetattr(self._fd)
             tty.setcbreak(self._fd)
@@ -203,7 +205,9 @@ class EvdevPedalInput:
         except BlockingIOError:
             pass
         except OSError as exc:
-            raise RuntimeError(f"foot pedal {self.device} stopped delivering events ({exc}); check the USB cable") from exc
+            raise RuntimeError(
+                f"foot pedal {self.device} stopped delivering events ({exc}); check the USB cable"
+            ) from exc
         events = []
         n = len(self._pending) // _EVENT.size
         for i in range(n):
@@ -221,9 +225,10 @@ def make_input(kind: str, *, pedal_device: str = "", pedal_key_code: int | None 
         return TerminalKeyboardInput()
     if kind == "pedal":
         if not pedal_device:
-            raise ValueError("takeover_input=pedal needs --teleop.pedal_device=/dev/input/by-id/<pedal>-event-kbd")
+            raise ValueError(
+                "takeover_input=pedal needs --teleop.pedal_device=/dev/input/by-id/<pedal>-event-kbd"
+            )
         return EvdevPedalInput(pedal_device, pedal_key_code)
     if kind == "none":
         return QueueInput()
     raise ValueError(f"unknown input '{kind}'; expected keyboard, terminal, pedal or none")
-

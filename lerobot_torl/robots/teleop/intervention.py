@@ -30,10 +30,14 @@ class InterventionSettings:
     # --- leader ---
     leader_can_name: str = "can_leader"  # CAN interface of the leader Piper (its own adapter)
     leader_can_interface: str = "socketcan"  # "virtual" in tests
-    configure_leader_mode: bool = False  # send MasterSlaveConfig(0xFA) on connect (then power-cycle the leader)
+    configure_leader_mode: bool = (
+        False  # send MasterSlaveConfig(0xFA) on connect (then power-cycle the leader)
+    )
     # Where gripper.pos comes from: "piper_leader" (its stock gripper stroke) or "pika_sense" (trigger).
     gripper_source: str = "piper_leader"
-    leader_gripper_scale: float = 1.0  # leader stroke [m] -> Pika opening [m] (V1 stock 0.07 m -> Pika 0.09 m: 1.286)
+    leader_gripper_scale: float = (
+        1.0  # leader stroke [m] -> Pika opening [m] (V1 stock 0.07 m -> Pika 0.09 m: 1.286)
+    )
     sense_port: str = "/dev/ttyUSB82"  # Pika Sense serial port (udev name, docs/hardware.md)
     # --- takeover ---
     # "keyboard" (pynput), "terminal" (keys typed in this terminal), "pedal" (evdev foot pedal),
@@ -55,7 +59,9 @@ class InterventionSettings:
 
     def __post_init__(self) -> None:
         if self.gripper_source not in ("piper_leader", "pika_sense"):
-            raise ConfigError(f"gripper_source must be 'piper_leader' or 'pika_sense', got '{self.gripper_source}'")
+            raise ConfigError(
+                f"gripper_source must be 'piper_leader' or 'pika_sense', got '{self.gripper_source}'"
+            )
         if self.takeover_input not in ("keyboard", "terminal", "pedal", "sense_button", "none"):
             raise ConfigError(
                 f"takeover_input must be keyboard, terminal, pedal, sense_button or none, got '{self.takeover_input}'"
@@ -63,22 +69,33 @@ class InterventionSettings:
         if self.takeover_mode not in ("toggle", "hold"):
             raise ConfigError(f"takeover_mode must be 'toggle' or 'hold', got '{self.takeover_mode}'")
         if self.takeover_mode == "hold" and self.takeover_input == "terminal":
-            raise ConfigError("takeover_mode=hold needs key releases; the terminal input has none (use toggle)")
+            raise ConfigError(
+                "takeover_mode=hold needs key releases; the terminal input has none (use toggle)"
+            )
 
 
 class InterventionTeleopCore:
-    def __init__(self, settings: InterventionSettings, inputs: list[InputSource] | None = None,
-                 leader: PiperLeaderArm | None = None, sense: PikaSenseGripper | None = None):
+    def __init__(
+        self,
+        settings: InterventionSettings,
+        inputs: list[InputSource] | None = None,
+        leader: PiperLeaderArm | None = None,
+        sense: PikaSenseGripper | None = None,
+    ):
         """``inputs``/``leader``/``sense`` replace the devices the settings name (tests inject fakes)."""
         self.settings = settings
         s = settings
-        self.leader = leader or PiperLeaderArm(s.leader_can_name, s.leader_can_interface, s.leader_gripper_scale, s.configure_leader_mode)
+        self.leader = leader or PiperLeaderArm(
+            s.leader_can_name, s.leader_can_interface, s.leader_gripper_scale, s.configure_leader_mode
+        )
         needs_sense = s.gripper_source == "pika_sense" or s.takeover_input == "sense_button"
         self.sense = sense or (PikaSenseGripper(s.sense_port) if needs_sense else None)
         if inputs is None:
             inputs = []
             if s.takeover_input in ("keyboard", "terminal", "pedal"):
-                inputs.append(make_input(s.takeover_input, pedal_device=s.pedal_device, pedal_key_code=s.pedal_key_code))
+                inputs.append(
+                    make_input(s.takeover_input, pedal_device=s.pedal_device, pedal_key_code=s.pedal_key_code)
+                )
             inputs.append(QueueInput())  # events injected from code (scripts, GUIs, tests)
         self.inputs = inputs
         self.injected = next((i for i in inputs if isinstance(i, QueueInput)), None)

@@ -22,8 +22,15 @@ class LeaderError(RuntimeError):
 
 
 class PiperLeaderArm:
-    def __init__(self, can_name: str, can_interface: str = "socketcan", stroke_to_opening: float = 1.0,
-                 configure_leader_mode: bool = False, timeout_s: float = 3.0, max_age_s: float = 0.2):
+    def __init__(
+        self,
+        can_name: str,
+        can_interface: str = "socketcan",
+        stroke_to_opening: float = 1.0,
+        configure_leader_mode: bool = False,
+        timeout_s: float = 3.0,
+        max_age_s: float = 0.2,
+    ):
         self.can_name = can_name
         self.can_interface = can_interface
         self.stroke_to_opening = stroke_to_opening  # leader gripper stroke [m] -> Pika opening [m]
@@ -37,7 +44,9 @@ class PiperLeaderArm:
 
         socketcan = self.can_interface == "socketcan"
         try:
-            self.piper = C_PiperInterface_V2(can_name=self.can_name, judge_flag=socketcan, can_auto_init=False)
+            self.piper = C_PiperInterface_V2(
+                can_name=self.can_name, judge_flag=socketcan, can_auto_init=False
+            )
             self.piper.CreateCanBus(self.can_name, bustype=self.can_interface, judge_flag=socketcan)
             self.piper.ConnectPort(can_init=True, piper_init=False, start_thread=True)
         except Exception as exc:  # noqa: BLE001
@@ -66,9 +75,13 @@ class PiperLeaderArm:
     def read(self) -> tuple[np.ndarray, float | None]:
         """(joints [rad], gripper opening [m] or None when the leader reports no gripper)."""
         if self.age() > self.max_age_s:
-            raise LeaderError(f"leader Piper on CAN '{self.can_name}' went silent ({self.age() * 1000:.0f} ms)")
+            raise LeaderError(
+                f"leader Piper on CAN '{self.can_name}' went silent ({self.age() * 1000:.0f} ms)"
+            )
         ctrl = self.piper.GetArmJointCtrl().joint_ctrl
-        joints = np.array([getattr(ctrl, f"joint_{i}") for i in range(1, 7)], dtype=np.float64) / MILLIDEG_PER_RAD
+        joints = (
+            np.array([getattr(ctrl, f"joint_{i}") for i in range(1, 7)], dtype=np.float64) / MILLIDEG_PER_RAD
+        )
         gripper_msg = self.piper.GetArmGripperCtrl()
         if not gripper_msg.time_stamp:
             return joints, None

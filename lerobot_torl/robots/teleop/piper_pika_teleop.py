@@ -35,7 +35,7 @@ class PiperPikaTeleop(Teleoperator):
 
     @cached_property
     def action_features(self) -> dict:
-        return {name: float for name in STATE_NAMES}
+        return dict.fromkeys(STATE_NAMES, float)
 
     @cached_property
     def feedback_features(self) -> dict:

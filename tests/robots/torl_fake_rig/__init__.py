@@ -14,7 +14,9 @@ import fake_camera  # noqa: F401 - registers camera type fake_camera
 from fake_piper import FakePiper
 
 ARM = FakePiper(os.environ["TORL_FAKE_ARM"], initial_rad=(0.1, 0.5, -0.5, 0.0, 0.2, 0.0))
-LEADER = FakePiper(os.environ["TORL_FAKE_LEADER"], initial_rad=(0.11, 0.51, -0.49, 0.0, 0.21, 0.0), leader=True)
+LEADER = FakePiper(
+    os.environ["TORL_FAKE_LEADER"], initial_rad=(0.11, 0.51, -0.49, 0.0, 0.21, 0.0), leader=True
+)
 
 
 @atexit.register
