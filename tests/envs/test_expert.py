@@ -46,6 +46,7 @@ def test_imperfection_is_seeded_and_changes_the_demonstration(make_env):
     assert np.abs(noisy_a - clean_a).max() > 1e-3
 
 
+@pytest.mark.slow
 def test_supervisor_takes_over_a_stalled_policy_and_hands_back(make_env):
     env = make_env("full_task")
     config = SupervisorConfig(stall_steps=30, reaction_delay=(2, 4))

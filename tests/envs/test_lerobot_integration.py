@@ -70,6 +70,7 @@ def _hermetic_env(tmp_path):
 @pytest.mark.parametrize(
     "episodes, batch, use_async", [(2, 2, "true"), (1, 1, "false")], ids=["async", "sync"]
 )
+@pytest.mark.slow
 def test_lerobot_eval_runs_the_scripted_policy(tmp_path, episodes, batch, use_async):
     from lerobot_torl.policies.scripted.modeling_scripted import save_scripted_policy
 

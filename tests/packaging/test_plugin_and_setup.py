@@ -18,6 +18,7 @@ def run_python(*pieces: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_lerobot_plugin_discovery_imports_our_distribution_and_registers_the_processor_step():
     result = run_python(
         """
@@ -50,6 +51,7 @@ POLICY_STEP_CHECK = """
 """
 
 
+@pytest.mark.slow
 def test_plugin_in_a_policy_free_cli_defers_the_pi05_config_until_lerobot_policies_is_imported():
     # lerobot-teleoperate / -replay / -calibrate never import lerobot.policies (~900 modules); the plugin
     # must not make them, yet torl_reference must appear the moment anything imports that package.
@@ -78,6 +80,7 @@ def test_plugin_in_a_policy_free_cli_defers_the_pi05_config_until_lerobot_polici
     assert "could not register" not in result.stderr
 
 
+@pytest.mark.slow
 def test_plugin_then_a_direct_import_of_our_config_registers_both_policy_modules():
     # The post-import hook fires while our own config module is the one importing lerobot.policies.
     result = run_python(
@@ -92,12 +95,14 @@ def test_plugin_then_a_direct_import_of_our_config_registers_both_policy_modules
     assert "could not register" not in result.stderr
 
 
+@pytest.mark.slow
 def test_plugin_after_lerobot_policies_registers_everything_at_once():
     result = run_python("import lerobot.policies, lerobot_policy_torl", POLICY_STEP_CHECK)
     assert result.returncode == 0, result.stderr
     assert "policy: True tokenizer step: True" in result.stdout
 
 
+@pytest.mark.slow
 def test_doctor_lists_every_registration_and_exits_0():
     result = subprocess.run(
         [Path(sys.executable).parent / "torl-doctor"], capture_output=True, text=True, timeout=300
@@ -110,6 +115,7 @@ def test_doctor_lists_every_registration_and_exits_0():
         assert f"[ok  ] {module}" in result.stdout
 
 
+@pytest.mark.slow
 def test_doctor_reports_a_broken_registration_with_its_error():
     result = run_python(
         """

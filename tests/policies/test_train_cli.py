@@ -12,6 +12,8 @@ import pytest
 import torch
 from policy_helpers import REPO_ID, SMALL_CLI, VENV_BIN, run_cli, training_batch
 
+pytestmark = pytest.mark.slow  # lerobot-train / lerobot-eval subprocesses: outside make test-fast
+
 ROOT = Path(__file__).resolve().parents[2]
 STEP_LOG = re.compile(r"step:(\d+) .*? loss:([0-9.]+)")
 

@@ -94,6 +94,7 @@ def test_torl_stage_train_on_feature_file_with_z_vla(tmp_path):
     assert metrics["accuracy"] > 0.8
 
 
+@pytest.mark.slow
 def test_torl_online_toy_then_diagnose(tmp_path):
     out = tmp_path / "run"
     summary = online_cli.main(

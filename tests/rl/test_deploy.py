@@ -81,6 +81,7 @@ def test_fixed_route_must_have_a_refiner():
         TorlConfig(reference_path="x", fixed_route="latch_lock")
 
 
+@pytest.mark.slow
 def test_lerobot_eval_runs_the_torl_policy_on_the_twin(small_reference, tmp_path):
     from lerobot_torl.policies.torl.configuration_torl import TorlConfig
     from lerobot_torl.policies.torl.modeling_torl import save_torl_policy

@@ -1,6 +1,7 @@
 """The paper's Table 7 pattern on a synthetic replay where interventions follow a known bad action."""
 
 import numpy as np
+import pytest
 import torch
 
 from lerobot_torl.eval import diagnostics
@@ -15,6 +16,7 @@ def test_auc_hand_computed():
     assert diagnostics.auc([2, 0], [1]) == 0.5
 
 
+@pytest.mark.slow
 def test_q_ic_separates_boundary_from_clean_while_q_task_does_not(tmp_path):
     torch.manual_seed(0)
     dims = ContextDims(z_vla=8)

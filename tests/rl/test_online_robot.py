@@ -47,6 +47,7 @@ def rig():
         yield devices
 
 
+@pytest.mark.slow
 def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(
     rig, small_reference, tmp_path, monkeypatch
 ):

@@ -6,6 +6,8 @@ import socket
 import subprocess
 import sys
 
+import pytest
+
 from lerobot_torl.rl.refiner.replay import ChunkReplay
 
 
@@ -15,6 +17,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_learner_and_actor_processes_over_loopback(tmp_path):
     port = free_port()
     common = [

@@ -1,6 +1,7 @@
 """The online loop's adapters on the real MuJoCo sim twin with its scripted supervisor."""
 
 import numpy as np
+import pytest
 
 from lerobot_torl.data.schema import DEFAULT_STAGE_LABELS
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig, ScheduleConfig
@@ -28,6 +29,7 @@ def test_supervisor_takes_over_a_wild_chunk_and_labels_the_steps():
     env.close()
 
 
+@pytest.mark.slow
 def test_online_runner_on_the_sim_twin_stores_from_the_contact_window(tmp_path):
     env = LatchboxChunkEnv(dims=DIMS, seed=0)
     reference = ScriptedChunkReference("latch", DIMS, seed=0)
@@ -58,6 +60,7 @@ def test_online_runner_on_the_sim_twin_stores_from_the_contact_window(tmp_path):
     env.close()
 
 
+@pytest.mark.slow
 def test_a_resumed_run_draws_new_training_scenes_and_scored_trials_keep_their_seed(tmp_path):
     env = LatchboxChunkEnv(dims=DIMS, seed=5)
     scenes = [env.reset()["environment_state"].copy() for _ in range(3)]  # object poses, latch angle

@@ -60,6 +60,7 @@ def assert_valid(root):
     return report
 
 
+@pytest.mark.slow
 def test_stock_lerobot_record_with_piper_pika_then_from_state(rig, tmp_path, monkeypatch):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.scripts import lerobot_record
@@ -237,6 +238,7 @@ def test_torl_record_marks_control_source_stage_and_success_from_keys(rig, tmp_p
     np.testing.assert_allclose(cols[schema.ACTION][0, :6], cols[schema.STATE][0, :6], atol=1e-5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", ["lerobot-record", "torl-record"])
 def test_console_scripts_in_a_separate_process(script, tmp_path):
     """The installed console scripts, in their own process (plugin discovery by dist name, CLI parsing),
