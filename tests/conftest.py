@@ -1,17 +1,14 @@
-"""Shared fixtures. Helpers live in tests/torl_testing.py (importable from every test folder)."""
+"""Shared fixtures. Helpers live in tests/helpers/ (``from tests.helpers.torl_testing import ...``)."""
 
 from __future__ import annotations
 
 import os
 import shutil
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-from torl_testing import write_synthetic_dataset  # noqa: E402
+from tests.helpers.torl_testing import write_synthetic_dataset
 
 # The suite is offline and hermetic even when pytest is started by hand (scripts/test.sh sets these too).
 os.environ.setdefault("HF_HUB_OFFLINE", "1")

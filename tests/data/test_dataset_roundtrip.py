@@ -7,7 +7,10 @@ import json
 import numpy as np
 import pytest
 import torch
-from torl_testing import (
+
+from lerobot_torl.data import schema
+from lerobot_torl.data.io import DatasetWriter
+from tests.helpers.torl_testing import (
     expected_action,
     expected_human,
     expected_image,
@@ -17,9 +20,6 @@ from torl_testing import (
     tree_digest,
     write_synthetic_dataset,
 )
-
-from lerobot_torl.data import schema
-from lerobot_torl.data.io import DatasetWriter
 
 
 def test_every_column_round_trips_through_lerobot_dataset_with_delta_timestamps(synthetic_dataset):
@@ -152,9 +152,8 @@ def test_a_killed_writer_leaves_staging_that_the_next_write_removes_and_reports(
     import sys
     import time
 
-    from torl_testing import write_synthetic_dataset
-
     from lerobot_torl.data.io import _lock
+    from tests.helpers.torl_testing import write_synthetic_dataset
 
     out = tmp_path / "ds"
     code = (

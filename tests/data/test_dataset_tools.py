@@ -6,11 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from torl_testing import expected_stage, expected_wrench, tree_digest
 
 from dataset_tools.cli import main
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import load_columns
+from tests.helpers.torl_testing import expected_stage, expected_wrench, tree_digest
 
 STOCK_STATE_NAMES = [
     *schema.STATE_NAMES[:3],
@@ -187,9 +187,8 @@ def test_plot_writes_a_png_figure(synthetic_dataset, tmp_path):
 
 
 def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, monkeypatch):
-    from torl_testing import expected_action, expected_human, write_synthetic_dataset
-
     import dataset_tools.plot as plot
+    from tests.helpers.torl_testing import expected_action, expected_human, write_synthetic_dataset
 
     root = write_synthetic_dataset(
         tmp_path / "taxels", episodes=1, length=30, cameras=("global",), include_taxels=True
@@ -234,7 +233,8 @@ def test_viz_logs_wrench_taxels_stage_and_control_source_beside_lerobots_entitie
     import warnings
 
     from rerun.recording import load_recording
-    from torl_testing import write_synthetic_dataset
+
+    from tests.helpers.torl_testing import write_synthetic_dataset
 
     root = write_synthetic_dataset(
         tmp_path / "taxels", episodes=2, length=30, cameras=("global",), include_taxels=True

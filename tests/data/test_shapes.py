@@ -12,11 +12,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from torl_testing import tree_digest, write_synthetic_dataset
 
 from dataset_tools.cli import main
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import ColumnShapeError, load_columns
+from tests.helpers.torl_testing import tree_digest, write_synthetic_dataset
 
 
 @pytest.fixture(scope="module")

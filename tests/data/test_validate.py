@@ -11,10 +11,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from torl_testing import tree_digest
 
 from dataset_tools.cli import main
 from lerobot_torl.data import schema
+from tests.helpers.torl_testing import tree_digest
 
 
 def run_validate(capsys, path: Path, *extra: str) -> tuple[int, dict]:

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 import torch
-from torl_testing import expected_wrench, write_synthetic_dataset
 
 from lerobot_torl.data import schema
 from lerobot_torl.data.wrench import WrenchHistoryBuffer, WrenchWindowTable, history_offsets_s, sample_series
+from tests.helpers.torl_testing import expected_wrench, write_synthetic_dataset
 
 
 def hand_history(ep: int, f: int, step_frames: float, length: int) -> tuple[np.ndarray, np.ndarray]:

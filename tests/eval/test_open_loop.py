@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "policies"))
-
-from policy_helpers import build_small  # noqa: E402
+from tests.helpers.policy_helpers import build_small
 
 
 def test_open_loop_report_measures_the_policy_against_the_demonstrations(synthetic_dataset, tmp_path):

@@ -1,16 +1,11 @@
-"""Fixtures for the torl_reference tests (helpers in policy_helpers.py)."""
+"""Fixtures for the torl_reference tests (helpers in tests/helpers/policy_helpers.py)."""
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-from policy_helpers import build_small  # noqa: E402
+from tests.helpers.policy_helpers import build_small
 
 
 @pytest.fixture(scope="session")

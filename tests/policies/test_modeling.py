@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from policy_helpers import build_small, training_batch
-from torl_testing import expected_action, expected_state, expected_wrench
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data import schema
+from tests.helpers.policy_helpers import build_small, training_batch
+from tests.helpers.torl_testing import expected_action, expected_state, expected_wrench
 
 LENGTH = 30  # frames per episode of the shared synthetic dataset
 FPS = 20
@@ -328,10 +328,10 @@ def test_validate_features_keeps_only_policy_inputs(synthetic_dataset):
 
 def test_missing_stats_is_a_clear_error(synthetic_dataset):
     from lerobot.configs import FeatureType, PolicyFeature
-    from policy_helpers import SMALL
 
     from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
     from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+    from tests.helpers.policy_helpers import SMALL
 
     cfg = TorlReferenceConfig(**SMALL, fusion="none")
     cfg.input_features = {

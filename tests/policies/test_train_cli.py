@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from policy_helpers import REPO_ID, SMALL_CLI, VENV_BIN, run_cli, training_batch
+
+from tests.helpers.policy_helpers import REPO_ID, SMALL_CLI, VENV_BIN, run_cli, training_batch
 
 pytestmark = pytest.mark.slow  # lerobot-train / lerobot-eval subprocesses: outside make test-fast
 

@@ -77,11 +77,11 @@ def test_torl_stage_builds_the_z_vla_stream_from_the_reference(small_reference, 
     import json
 
     from safetensors.numpy import load_file
-    from torl_testing import expected_image, expected_state, expected_wrench
 
     from lerobot_torl.data import schema
     from lerobot_torl.rl.reference import TorlReferenceSide
     from lerobot_torl.rl.stage import cli as stage_cli
+    from tests.helpers.torl_testing import expected_image, expected_state, expected_wrench
 
     policy_dir, tok_dir, width = small_reference
     out = tmp_path / "features.safetensors"

@@ -6,7 +6,6 @@ import struct
 
 import numpy as np
 import pytest
-from torl_testing import wait_until
 
 from lerobot_torl.robots.piper_pika.pika_serial import (
     MAX_MOTOR_ANGLE,
@@ -20,6 +19,7 @@ from lerobot_torl.robots.piper_pika.pika_serial import (
     motor_angle_from_opening,
     opening_from_motor_angle,
 )
+from tests.helpers.torl_testing import wait_until
 
 
 def test_command_frame_is_code_float32_le_crlf():

@@ -12,7 +12,6 @@ import time
 import numpy as np
 import pytest
 from robot_fakes import driver_settings, new_channel
-from torl_testing import wait_until
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data.schema import STATE_NAMES, WRENCH_NAMES
@@ -25,6 +24,7 @@ from lerobot_torl.robots.piper_pika.pika_serial import (
     opening_from_motor_angle,
 )
 from lerobot_torl.robots.tactile import StaleTactileError
+from tests.helpers.torl_testing import wait_until
 
 
 @pytest.fixture

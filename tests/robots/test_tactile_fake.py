@@ -7,7 +7,6 @@ import textwrap
 
 import numpy as np
 import pytest
-from torl_testing import wait_until
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.robots.tactile import (
@@ -19,6 +18,7 @@ from lerobot_torl.robots.tactile import (
     TactileError,
     make_tactile_sensor,
 )
+from tests.helpers.torl_testing import wait_until
 
 
 @pytest.fixture

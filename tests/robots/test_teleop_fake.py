@@ -7,13 +7,13 @@ import os
 
 import numpy as np
 import pytest
-from torl_testing import wait_until
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.robots.piper_pika.pika_serial import opening_from_motor_angle
 from lerobot_torl.robots.teleop.inputs import EvdevPedalInput, QueueInput, pack_input_event
 from lerobot_torl.robots.teleop.intervention import InterventionSettings, InterventionTeleopCore
 from lerobot_torl.robots.teleop.leaders import LeaderError
+from tests.helpers.torl_testing import wait_until
 
 
 @pytest.fixture
