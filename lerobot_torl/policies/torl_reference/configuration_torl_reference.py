@@ -26,6 +26,7 @@ WRENCH_DIM = 12  # [left fx..tz, right fx..tz]
 BACKBONES = ("pi05", "small")
 FUSIONS = ("torl", "ta_vla", "forcevla", "none")
 TOKENIZERS = ("paligemma", "torl_offline")
+DELTA_SCALES = ("action", "per_horizon")
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 # Prompt length in tokens when --policy.tokenizer_max_length is not given. pi0.5's prompt is
 # "Task: <task>, State: <7 bins>;\nAction: "; a state outside the normalised [-1, 1] (QUANTILES leaves 1 % on each
@@ -105,6 +106,11 @@ class TorlReferenceConfig(PI05Config):
     # pads feel while free-space motion still runs whole chunks. None: off (the paper's fixed K).
     contact_n_action_steps: int | None = None
     contact_force_threshold: float = 0.5
+    # Units of the delta chunk the flow models. "action": every step in the action's normalisation scale (one
+    # unit per joint). "per_horizon": step h in units of std(a_{t+h} - s_t) over the training dataset (saved with
+    # the checkpoint), so the first steps, which are small but are the ones executed first, are modelled as
+    # finely as the last (docs/reference.md, learnability ladder: a deviation the paper does not describe).
+    delta_scale: str = "action"
 
     # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone (LEARNING_RATES): pi05
     # keeps pi0.5's fine-tuning values; small trains from scratch and needs ~20x more (measured: docs/reference.md).
@@ -150,6 +156,7 @@ class TorlReferenceConfig(PI05Config):
         check_range("--policy.tokenizer_max_length", self.tokenizer_max_length, 1)
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)
+        _check_choice("delta_scale", self.delta_scale, DELTA_SCALES)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
         if self.use_relative_actions:
             raise ConfigError(

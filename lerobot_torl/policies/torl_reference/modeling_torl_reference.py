@@ -131,6 +131,13 @@ class TorlReferencePolicy(PI05Policy):
             self._freeze_unread_prefix_tail()
         self._register_stats(dataset_stats)
         dataset_meta = kwargs.get("dataset_meta")
+        if config.delta_scale == "per_horizon":
+            # (H, 7): filled from the training dataset here, read from the checkpoint when loaded
+            self.register_buffer("delta_unit", torch.full((config.chunk_size, STATE_DIM), float("nan")))
+            if getattr(dataset_meta, "root", None) is not None:
+                self.delta_unit.copy_(
+                    per_horizon_delta_std(dataset_meta.root, config.chunk_size, self.action_scale)
+                )
         if config.uses_wrench and getattr(dataset_meta, "root", None) is not None:
             # lerobot-train: the wrench windows come from the dataset being trained on, also when the
             # preprocessor is loaded from a checkpoint trained elsewhere (fine-tuning, resume).
@@ -190,16 +197,27 @@ class TorlReferencePolicy(PI05Policy):
     def _state_raw(self, state: Tensor) -> Tensor:
         return state[..., :STATE_DIM] * self.state_scale + self.state_offset
 
+    def _delta_unit(self, horizon: int) -> Tensor:
+        """(7,) or (horizon, 7): what one unit of the delta chunk is in rad / m (``config.delta_scale``)."""
+        if self.config.delta_scale == "action":
+            return self.action_scale
+        if torch.isnan(self.delta_unit).any():
+            raise RuntimeError(
+                "torl_reference with --policy.delta_scale=per_horizon has no delta statistics (built "
+                "without dataset_meta and not loaded from a checkpoint)"
+            )
+        return self.delta_unit[:horizon]
+
     def to_delta(self, actions: Tensor, state: Tensor) -> Tensor:
-        """Normalised absolute chunk (B, H, 7) -> delta chunk relative to the query state, in action-scale units."""
+        """Normalised absolute chunk (B, H, 7) -> delta chunk relative to the query state (``config.delta_scale``)."""
         self._check_stats("action", "state")
         raw = actions * self.action_scale + self.action_offset
-        return (raw - self._state_raw(state)[:, None]) / self.action_scale
+        return (raw - self._state_raw(state)[:, None]) / self._delta_unit(actions.shape[1])
 
     def from_delta(self, delta: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Delta chunk -> (normalised absolute chunk, absolute chunk in rad / m)."""
         self._check_stats("action", "state")
-        raw = delta * self.action_scale + self._state_raw(state)[:, None]
+        raw = delta * self._delta_unit(delta.shape[1]) + self._state_raw(state)[:, None]
         return (raw - self.action_offset) / self.action_scale, raw
 
     # --- wrench input ------------------------------------------------------------------------------------
@@ -517,3 +535,24 @@ def _masked_mean(losses: Tensor, valid: Tensor) -> Tensor:
     """Per-sample mean over the valid steps of (B, H, D) losses -> (B,)."""
     weights = valid.to(losses.dtype).unsqueeze(-1).expand_as(losses)
     return (losses * weights).sum(dim=(1, 2)) / weights.sum(dim=(1, 2)).clamp(min=1.0)
+
+
+def per_horizon_delta_std(root, horizon: int, action_scale: Tensor) -> Tensor:
+    """(horizon, 7) std of a_{t+h} - s_t over every frame t of the dataset at ``root``, with the chunk padded past an
+    episode's end by its last action (as LeRobot pads the training targets). Floored at 1 % of the action scale so
+    a dimension that never moves (the gripper early in a chunk) is not blown up."""
+    import numpy as np
+
+    from lerobot_torl.data import schema
+    from lerobot_torl.data.io import load_columns
+
+    cols = load_columns(root, [schema.ACTION, schema.STATE, "episode_index"])
+    episode = cols["episode_index"].reshape(-1)
+    deltas = []
+    for k in np.unique(episode):
+        actions = cols[schema.ACTION][episode == k][:, :STATE_DIM]
+        states = cols[schema.STATE][episode == k][:, :STATE_DIM]
+        steps = np.minimum(np.arange(len(actions))[:, None] + np.arange(horizon)[None], len(actions) - 1)
+        deltas.append(actions[steps] - states[:, None])
+    std = torch.as_tensor(np.concatenate(deltas).std(axis=0), dtype=torch.float32)
+    return torch.maximum(std, 0.01 * action_scale.detach().cpu().reshape(1, -1)).to(action_scale.device)
