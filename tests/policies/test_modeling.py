@@ -112,6 +112,40 @@ def test_delta_round_trip_is_identity(small_policy_bundle, synthetic_dataset):
     assert not torch.allclose(delta, batch["action"], atol=1e-2)  # deltas are not the absolute chunk
 
 
+def test_per_horizon_delta_scale_divides_step_h_by_its_own_std_and_survives_save_load(
+    synthetic_dataset, tmp_path
+):
+    from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+
+    policy, pre, _, _ = build_small(synthetic_dataset, delta_scale="per_horizon")
+    horizon = policy.config.chunk_size
+    # hand-computed: every frame of both episodes, the chunk padded past the episode end with its last action
+    deltas = np.stack(
+        [
+            [
+                expected_action(episode, min(frame + k, LENGTH - 1))[:7] - expected_state(episode, frame)[:7]
+                for k in range(horizon)
+            ]
+            for episode in range(2)
+            for frame in range(LENGTH)
+        ]
+    )
+    floor = 0.01 * policy.action_scale.numpy()[None]
+    np.testing.assert_allclose(
+        policy.delta_unit.numpy(), np.maximum(deltas.std(axis=0), floor), rtol=1e-4, atol=1e-6
+    )
+    assert (
+        policy.delta_unit[0, 0] < 0.5 * policy.delta_unit[-1, 0]
+    )  # near steps get a finer unit than far ones
+    batch = pre(training_batch(synthetic_dataset, policy, (5, 33)))
+    delta = policy.to_delta(batch["action"], batch["observation.state"])
+    normalised, _ = policy.from_delta(delta, batch["observation.state"])
+    torch.testing.assert_close(normalised, batch["action"], rtol=0, atol=1e-5)
+    policy.save_pretrained(tmp_path / "ckpt")
+    loaded = TorlReferencePolicy.from_pretrained(tmp_path / "ckpt")
+    torch.testing.assert_close(loaded.delta_unit, policy.delta_unit)
+
+
 @pytest.mark.parametrize("fusion", ["torl", "ta_vla", "forcevla"])
 def test_freshly_built_wrench_path_leaves_the_backbone_exactly_unchanged(fusion, synthetic_dataset):
     """Step 0 is exactly the backbone (zero-init Pi_tac / TA-VLA projection, alpha = 0): with pi0.5 weights, pi0.5."""
