@@ -25,6 +25,8 @@ RUNS = {  # label -> the run's log: lerobot-train's "step:... action_loss:..." l
     "R0 egg torl (16 nominal demos)": "train_log_r0_egg.txt",
     "R0 cup torl, wide backbone (16 nominal demos)": "train_log_r0w_cup.txt",
     "R0 egg torl, wide backbone (16 nominal demos)": "train_log_r0w_egg.txt",
+    "R0 cup torl, wide backbone (16 nominal clean demos)": "train_log_r0c_cup_w.txt",
+    "R0 egg torl, wide backbone (16 nominal clean demos)": "train_log_r0c_egg_w.txt",
 }
 STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
 LOG_FREQ = 100  # every run logged with --log_freq=100; LeRobot rounds the printed step (1.1K -> "1K")
