@@ -4,6 +4,7 @@ import torch
 
 from lerobot_torl.rl.config import ContextDims, LearnerConfig, RefinerConfig
 from lerobot_torl.rl.refiner.context import ReferenceQuery
+from tests.helpers.policy_helpers import SMALL  # the small reference the policy tests build
 
 torch.set_num_threads(1)
 
@@ -43,17 +44,6 @@ def learner_cfg():
     return LearnerConfig(batch_size=16)
 
 
-SMALL_REFERENCE = {
-    "backbone": "small",
-    "tokenizer": "torl_offline",
-    "device": "cpu",
-    "chunk_size": 10,
-    "n_action_steps": 5,
-    "image_resolution": (32, 32),
-    "num_inference_steps": 3,
-}
-
-
 def sim_like_observation(rng, image_shape=(16, 20, 3)):
     return {
         "agent_pos": rng.normal(0, 0.1, 7).astype(np.float32),
@@ -78,7 +68,7 @@ def small_reference(synthetic_dataset, tmp_path_factory):
 
     torch.manual_seed(0)
     meta = LeRobotDatasetMetadata("local/synthetic", root=synthetic_dataset)
-    cfg = TorlReferenceConfig(**SMALL_REFERENCE)
+    cfg = TorlReferenceConfig(**SMALL)
     policy = make_policy(cfg, ds_meta=meta)
     pre, post = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     out = tmp_path_factory.mktemp("reference")
