@@ -28,6 +28,14 @@ def resolve_dataset(path_or_repo: str, download: bool = True) -> Path:
         raise DatasetError(
             f"{path_or_repo}: no such directory (and not a Hub repo id of the form owner/name)"
         )
+    return resolve_repo_id(path_or_repo, download=download)
+
+
+def resolve_repo_id(path_or_repo: str, download: bool = True) -> Path:
+    """The local copy of the Hub dataset ``path_or_repo`` (``owner/name``): ``$HF_LEROBOT_HOME/<repo_id>``,
+    else (unless offline) its ``meta/`` and ``data/`` downloaded there."""
+    if path_or_repo.count("/") != 1 or path_or_repo.startswith(("/", ".", "~")):
+        raise DatasetError(f"{path_or_repo}: not a Hub repo id of the form owner/name")
     local = lerobot_home() / path_or_repo
     if local.exists():
         return local

@@ -55,7 +55,9 @@ def from_state(
 ) -> Path:
     src, out = Path(src).resolve(), Path(out).resolve()
     if src == out:
-        raise DatasetError(f"--out must differ from the input ({src}): from-state never modifies its input")
+        raise DatasetError(
+            f"--output_dir must differ from the input ({src}): from-state never modifies its input"
+        )
     info = read_info(src)
     features = info["features"]
     state = features.get(schema.STATE)

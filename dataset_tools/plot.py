@@ -188,7 +188,7 @@ def plot_episode(root: str | Path, episode: int, out: str | Path, frame: int | N
         heat_axes[0].text(
             0.5,
             0.5,
-            f"no taxel columns in this dataset (record with --taxels); {when}",
+            f"no taxel columns in this dataset (record with torl-sim record --taxels=true); {when}",
             ha="center",
             va="center",
             transform=heat_axes[0].transAxes,

@@ -15,9 +15,9 @@ from __future__ import annotations
 import re
 import sys
 from pathlib import Path
-from typing import Sequence, TypeVar
+from typing import Any, Sequence, TypeVar
 
-from draccus.utils import DecodingError
+from draccus.utils import DecodingError, ParsingError
 
 T = TypeVar("T")
 
@@ -92,14 +92,43 @@ def check_dir_or_repo(flag: str, value: str | None) -> None:
 
 
 def parse_or_exit(config_class: type[T], args: Sequence[str] | None = None, prog: str | None = None) -> T:
-    """``draccus.parse`` that prints a bad flag as one ``error:`` line and exits 2 (what LeRobot's CLIs do, exit 1)."""
-    import draccus
+    """``draccus.parse`` that prints a bad flag as one ``error:`` line and exits 2 (what LeRobot's CLIs do, exit 1).
 
+    ``--config_path=<file.yaml>`` (draccus' own argument) reads settings in the config's layout from a YAML file,
+    flags given beside it win; a missing file, a YAML syntax error or a key the config lacks is one ``error:``
+    line too."""
+    import draccus
+    import yaml
+
+    args = list(sys.argv[1:] if args is None else args)
+    config_file = _config_path_arg(args)
     try:
+        if config_file is not None and not Path(config_file).is_file():
+            raise ConfigError(f"--config_path={config_file!r}: no such file")
         return draccus.parse(config_class=config_class, args=args, prog=prog)
     except DecodingError as exc:
-        print(f"{prog or 'error'}: error: {root_config_error(exc) or exc}", file=sys.stderr)
+        # draccus' own messages (a key the config lacks, under an optional choice field) span lines: one line here
+        message = root_config_error(exc) or " ".join(str(exc).split())
+        print(f"{prog or 'error'}: error: {message}", file=sys.stderr)
         raise SystemExit(2) from None
+    except ParsingError as exc:
+        # draccus' "Failed to load config from <stream>" around the YAML parser's error: say which file and why
+        if config_file is None or not isinstance(exc.__cause__, yaml.YAMLError):
+            raise
+        reason = " ".join(str(exc.__cause__).split())
+        print(f"{prog or 'error'}: error: --config_path={config_file}: {reason}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _config_path_arg(args: Sequence[str]) -> str | None:
+    """The value of ``--config_path=X`` / ``--config_path X`` in ``args`` (the last one wins, as in argparse)."""
+    found = None
+    for i, arg in enumerate(args):
+        if arg.startswith("--config_path="):
+            found = arg.split("=", 1)[1]
+        elif arg == "--config_path" and i + 1 < len(args):
+            found = args[i + 1]
+    return found
 
 
 def parse_command_or_exit(
@@ -108,15 +137,31 @@ def parse_command_or_exit(
     """``<prog> <command> --flag=value ...``: the first argument picks the command, the flags after it are one draccus
     config (``parse_or_exit``). ``-h``/``--help`` alone prints the commands; a missing or unknown command is one
     ``error:`` line and exit 2."""
+    return parse_subcommand_or_exit(dict.fromkeys(commands, config_class), args=args, prog=prog)
+
+
+def parse_subcommand_or_exit(
+    configs: dict[str, type],
+    args: Sequence[str] | None = None,
+    prog: str = "",
+    description: str | None = None,
+) -> tuple[str, Any]:
+    """``parse_command_or_exit`` with one draccus config class per command: ``configs`` maps each command (in the
+    order the usage lists them) to the config its flags build. ``<prog> -h``/``--help`` prints the usage line
+    (then ``description``, when given); ``<prog> <command> --help`` lists that command's flags; a missing or unknown
+    command is one ``error:`` line and exit 2, and so is a bad flag (``parse_or_exit``). Returns (command, cfg)."""
     args = list(sys.argv[1:] if args is None else args)
+    commands = list(configs)
     usage = f"usage: {prog} {{{','.join(commands)}}} [--flag=value ...]   ({prog} <command> --help lists the flags)"
     if args[:1] in (["-h"], ["--help"]):
         print(usage)
+        if description:
+            print(f"\n{description.strip()}")
         raise SystemExit(0)
-    if not args or args[0] not in commands:
+    if not args or args[0] not in configs:
         print(f"{prog}: error: {usage}", file=sys.stderr)
         raise SystemExit(2)
-    return args[0], parse_or_exit(config_class, args=args[1:], prog=f"{prog} {args[0]}")
+    return args[0], parse_or_exit(configs[args[0]], args=args[1:], prog=f"{prog} {args[0]}")
 
 
 def root_config_error(exc: BaseException) -> ConfigError | None:

@@ -1,6 +1,6 @@
 """The end-to-end demo (README's main job): the paper's pipeline on the sim twin, on a CPU.
 
-    python -m lerobot_torl.demo [--quick] [--from-scratch] [--out demo_output]
+    python -m lerobot_torl.demo [run|report] [--quick=true] [--from_scratch=true] [--output_dir=demo_output]
 
 By default the demo starts from the trained references shipped under ``models/latchbox/`` (``<task>_torl``,
 ``<task>_none``; their model cards give the recipe and the 30-trial scores). Stages, each a real CLI of this
@@ -10,7 +10,7 @@ encoder (``torl-token-encoder``) -> stage estimator (``torl-stage``) -> online r
 from the latch reference with the scripted supervisor (``torl-online``) -> the deployable ``torl`` policy
 (``torl-deploy``) -> the protocol on held-out seeds (``torl-eval protocol``) -> ``demo_output/report.md``.
 
-``--from-scratch`` first trains every reference with the shipped recipe (per subtask ``RECIPE_EPISODES``
+``--from_scratch=true`` first trains every reference with the shipped recipe (per subtask ``RECIPE_EPISODES``
 demonstrations of the teleoperation-like expert, ``lerobot-train`` fusion=torl and fusion=none for
 ``recipe_steps``, the execution settings of the shipped checkpoints) and runs the rest from those; on the
 2-core CPU box that is hours, not minutes (docs/reference.md, "Learnability ladder"). The numbers are whatever
@@ -19,7 +19,6 @@ the run measures; the report states the budget and the wall time of every stage.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -56,8 +55,8 @@ def shipped_reference(task: str, fusion: str) -> Path | None:
 class Preset:
     name: str
     episodes_per_task: int  # scripted demonstrations per subtask for the dataset tools and the estimator
-    recipe_episodes: int  # demonstrations per subtask a reference is trained on (--from-scratch)
-    recipe_steps: int  # lerobot-train steps per reference (--from-scratch)
+    recipe_episodes: int  # demonstrations per subtask a reference is trained on (--from_scratch=true)
+    recipe_steps: int  # lerobot-train steps per reference (--from_scratch=true)
     batch_size: int
     token_encoder_steps: int
     stage_epochs: int
@@ -77,8 +76,8 @@ class Preset:
 
 PRESETS = {
     # Sized for <= 45 minutes on the 2-core CPU box from the shipped references: the learner runs ~11
-    # updates/s, the sim with three cameras ~30 ms per step; --from-scratch adds the ladder's training runs
-    # (~40 min per 8000-step reference, docs/reference.md).
+    # updates/s, the sim with three cameras ~30 ms per step; --from_scratch=true adds the ladder's training
+    # runs (~40 min per 8000-step reference, docs/reference.md).
     "default": Preset(
         "default",
         episodes_per_task=12,
@@ -139,20 +138,14 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
         python_cli(
             "torl-sim",
             "record",
-            "--task",
-            task,
-            "--episodes",
-            episodes,
-            "--out",
-            data / task,
-            "--image-size",
-            h,
-            w,
-            "--seed",
-            RECIPE_SEED,
-            "--repo-id",
-            f"local/demo_{task}",
-            "--overwrite",
+            f"--env.task={task}",
+            f"--dataset.num_episodes={episodes}",
+            f"--dataset.root={data / task}",
+            f"--env.observation_height={h}",
+            f"--env.observation_width={w}",
+            f"--seed={RECIPE_SEED}",
+            f"--dataset.repo_id=local/demo_{task}",
+            "--overwrite=true",
         )
         for task in SUBTASKS
     ]
@@ -174,16 +167,14 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 "--operation.roots",
                 "[" + ",".join(str(data / t) for t in SUBTASKS) + "]",
             ),
-            python_cli("torl-dataset", "validate", merged),
-            python_cli("torl-dataset", "info", merged, "--json"),
+            python_cli("torl-dataset", "validate", f"--dataset.root={merged}"),
+            python_cli("torl-dataset", "info", f"--dataset.root={merged}", "--json=true"),
             python_cli(
                 "torl-dataset",
                 "plot",
-                merged,
-                "--episode",
-                episodes,
-                "--out",
-                out / "plots" / "latch_demo_wrench.png",
+                f"--dataset.root={merged}",
+                f"--episode_index={episodes}",
+                f"--output_path={out / 'plots' / 'latch_demo_wrench.png'}",
             ),
         ],
         estimate_s=30,
@@ -242,7 +233,7 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
     if reference is None or baseline is None:
         raise SystemExit(
             f"the demo starts from models/latchbox/latch_torl and latch_none ({MODELS_ROOT}), which this "
-            "checkout lacks; run from a clone of the repository, or pass --from-scratch"
+            "checkout lacks; run from a clone of the repository, or pass --from_scratch=true"
         )
     pipeline.add(
         "train token encoder (z_vla)",
@@ -289,8 +280,8 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                     "--env.task=latch",
                     f"--env.reference_path={reference}",
                     f"--env.token_encoder_path={out / 'token_encoder'}",
-                    f"--env.image_height={h}",
-                    f"--env.image_width={w}",
+                    f"--env.observation_height={h}",
+                    f"--env.observation_width={w}",
                     f"--env.estimator_path={out / 'stage_estimator'}"
                     if preset.online_routing == "estimator"
                     else "--env.routing=ground_truth",
@@ -335,21 +326,16 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                         "protocol",
                         f"--policy.path={path}",
                         "--env.type=torl_latchbox",
-                        "--tasks",
-                        task,
-                        "--trials",
-                        preset.trials,
-                        "--image-size",
-                        h,
-                        w,
-                        "--method",
-                        METHOD_NAMES[method],
-                        "--out",
-                        evals / task,
+                        f"--env.task={task}",
+                        f"--env.observation_height={h}",
+                        f"--env.observation_width={w}",
+                        f"--trials={preset.trials}",
+                        f"--method={METHOD_NAMES[method]}",
+                        f"--output_dir={evals / task}",
                     )
                 )
     pipeline.add("protocol on held-out seeds", protocol, estimate_s=preset.trials * 6 * len(protocol))
-    calls = ["--warmup", 5, "--calls", 30] if preset.name != "quick" else ["--warmup", 1, "--calls", 3]
+    calls = ["--warmup=5", "--calls=30"] if preset.name != "quick" else ["--warmup=1", "--calls=3"]
     pipeline.add(
         "latency (Table 10)",
         [
@@ -358,12 +344,10 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 "latency",
                 f"--base.path={baseline}",
                 f"--policy.path={deployed}",
-                "--image-size",
-                h,
-                w,
+                f"--env.observation_height={h}",
+                f"--env.observation_width={w}",
                 *calls,
-                "--out",
-                out / "latency.md",
+                f"--output_path={out / 'latency.md'}",
             )
         ],
         estimate_s=60,
@@ -376,14 +360,10 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 "plots",
                 f"--policy.path={reference}",
                 f"--dataset.root={merged}",
-                "--estimator",
-                out / "stage_estimator",
-                "--token-encoder",
-                out / "token_encoder",
-                "--episode",
-                episodes,
-                "--out",
-                out / "plots",
+                f"--estimator_path={out / 'stage_estimator'}",
+                f"--token_encoder_path={out / 'token_encoder'}",
+                f"--episode_index={episodes}",
+                f"--output_dir={out / 'plots'}",
             )
         ],
         estimate_s=30,
@@ -396,11 +376,9 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 "-m",
                 "lerobot_torl.demo",
                 "report",
-                "--out",
-                str(out),
-                "--preset",
-                preset.name,
-                *(["--from-scratch"] if from_scratch else []),
+                f"--output_dir={out}",
+                f"--preset={preset.name}",
+                *(["--from_scratch=true"] if from_scratch else []),
             ]
         ],
         estimate_s=20,
@@ -491,7 +469,7 @@ def _references_paragraph(preset: Preset, from_scratch: bool) -> str:
         + "; trained with `lerobot-train`, their model cards give the recipe and 30-trial held-out scores). "
         f"This run records {preset.episodes_per_task} scripted demonstrations per subtask for the dataset tools "
         "and the stage estimator; a subtask without a shipped reference shows — in its column. "
-        "`--from-scratch` trains every reference first."
+        "`--from_scratch=true` trains every reference first."
     )
 
 
@@ -614,45 +592,68 @@ def write_report(out: Path, preset: Preset, from_scratch: bool = False) -> Path:
     return atomic_write_text(out / "report.md", "\n".join(lines))
 
 
+DEMO_COMMANDS = ("run", "report")
+DEMO_PROG = "python -m lerobot_torl.demo"
+
+
+@dataclass
+class DemoConfig:
+    """python -m lerobot_torl.demo [run|report]: run the pipeline (run, the default) or rewrite the report of
+    --output_dir from what a run left there (report)."""
+
+    quick: bool = False  # tiny budgets, same code path (about 5 minutes)
+    preset: str | None = None  # default: 'quick' with --quick=true, else 'default'
+    output_dir: str = "demo_output"  # the demo's folder (report.md, pipeline.json, data, runs)
+    keep: bool = False  # true: do not clear --output_dir before running
+    # true: train every reference with the shipped recipe first instead of starting from models/latchbox
+    # (default preset: six 8000-step trainings, hours on a 2-core CPU)
+    from_scratch: bool = False
+
+    def __post_init__(self) -> None:
+        from lerobot_torl.config_errors import ConfigError, check_choice
+
+        if self.preset is not None:
+            check_choice("--preset", self.preset, sorted(PRESETS))
+        steps = self.resolved_preset.recipe_steps
+        if self.from_scratch and steps < 1000:
+            # Measured: 6-step references end every episode before the latch window, and torl-online stops
+            # on that.
+            raise ConfigError(
+                f"--from_scratch=true trains references for the preset's {steps} steps, too few to reach "
+                "the latch stage that online refinement needs; use it with the default preset"
+            )
+
+    @property
+    def resolved_preset(self) -> Preset:
+        return PRESETS[self.preset or ("quick" if self.quick else "default")]
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m lerobot_torl.demo",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("command", nargs="?", default="run", choices=("run", "report"))
-    parser.add_argument("--quick", action="store_true", help="tiny budgets, same code path (about 5 minutes)")
-    parser.add_argument(
-        "--preset",
-        choices=sorted(PRESETS),
-        default=None,
-        help="default: 'quick' with --quick, else 'default'",
-    )
-    parser.add_argument("--out", type=Path, default=Path("demo_output"))
-    parser.add_argument("--keep", action="store_true", help="do not clear --out before running")
-    parser.add_argument(
-        "--from-scratch",
-        action="store_true",
-        help="train every reference with the shipped recipe first instead of starting from "
-        "models/latchbox (default preset: six 8000-step trainings, hours on a 2-core CPU)",
-    )
-    args = parser.parse_args(argv)
-    preset = PRESETS[args.preset or ("quick" if args.quick else "default")]
-    if args.from_scratch and preset.recipe_steps < 1000:
-        # Measured: 6-step references end every episode before the latch window, and torl-online stops on that.
-        parser.error(
-            f"--from-scratch trains references for the preset's {preset.recipe_steps} steps, too few to reach "
-            "the latch stage that online refinement needs; use it with the default preset"
-        )
-    out = args.out.resolve()
-    if args.command == "report":
-        print(f"wrote {write_report(out, preset, args.from_scratch)}")
+    from lerobot_torl.config_errors import parse_or_exit
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    command = "run"
+    if args and not args[0].startswith("-"):
+        command = args.pop(0)
+        if command not in DEMO_COMMANDS:
+            print(
+                f"{DEMO_PROG}: error: unknown command {command!r}: one of {list(DEMO_COMMANDS)}",
+                file=sys.stderr,
+            )
+            raise SystemExit(2)
+    if any(a in ("-h", "--help") for a in args):
+        print(__doc__.strip() + "\n")  # then draccus lists the flags and exits
+    cfg = parse_or_exit(DemoConfig, args=args, prog=DEMO_PROG)
+    preset = cfg.resolved_preset
+    out = Path(cfg.output_dir).expanduser().resolve()
+    if command == "report":
+        print(f"wrote {write_report(out, preset, cfg.from_scratch)}")
         return 0
-    if out.exists() and not args.keep:
+    if out.exists() and not cfg.keep:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "preset.json").write_text(json.dumps(asdict(preset), indent=2))
-    pipeline = build_pipeline(preset, out, from_scratch=args.from_scratch)
+    pipeline = build_pipeline(preset, out, from_scratch=cfg.from_scratch)
     print(f"TORL-VLA demo, preset {preset.name}: {len(pipeline.stages)} stages, output in {out}")
     ok = pipeline.run()
     print(f"report: {out / 'report.md'}" if ok else "demo stopped; see the stage log above")

@@ -1,4 +1,8 @@
-# Stage II online refinement: the paper's Table 5 (TORL-VLA appendix A.3.4) plus marked decisions.
+# torl-online's learner and schedule settings in its own config layout (TorlOnlineConfig), read by draccus:
+#   torl-online --config_path=configs/stage2.yaml --env.type=... [flags; a flag given here wins over the file]
+# The paper's Table 5 (TORL-VLA appendix A.3.4) plus marked decisions. These are also the dataclass defaults
+# (lerobot_torl/rl/config.py), what torl-online uses without --config_path: copy this file and edit it to run
+# with other settings. Any torl-online flag can be a key (stage: latch_lock, env: {type: toy_latch}, ...).
 learner:
   gamma: 0.99
   tau: 0.005
@@ -12,16 +16,10 @@ learner:
   actor_lr: 0.0003        # [decision]
   critic_lr: 0.0003       # [decision]
   grad_clip_norm: 40.0    # [decision]
+  bf16_matmul: false      # [decision] true: bfloat16 autocast in the learner (faster, ~3 digits per matmul)
 schedule:
   warmup_chunks: 300
   warmup_updates: 5000
   snapshot_every: 100
   checkpoint_every: 1000
   total_chunks: 5000      # [decision] collection budget after warmup
-estimator:
-  window: 8               # [decision] last 8 chunks
-  d_model: 64             # [decision]
-  num_layers: 2           # [decision]
-  num_heads: 4            # [decision]
-  confidence_threshold: 0.9
-  consecutive_chunks: 2

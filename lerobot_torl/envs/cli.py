@@ -1,27 +1,159 @@
 """``torl-sim``: record demonstrations on the latch-box twin, render camera views, check the expert.
 
-  torl-sim record --task coffee_cup --episodes 20 --out data/sim_cup [--image-size 96 128] [--taxels]
-  torl-sim render --task latch --out docs/images
-  torl-sim expert --task egg --episodes 10
+  torl-sim record --env.task=coffee_cup --dataset.num_episodes=20 --dataset.root=data/sim_cup
+      [--env.observation_height=96 --env.observation_width=128] [--taxels=true] [--dataset.video=false]
+  torl-sim render --env.task=latch --output_dir=docs/images
+  torl-sim expert --env.task=egg --eval.n_episodes=10
 
 ``record`` writes a LeRobot v3 dataset in the project schema (lerobot_torl.data.schema): three cameras,
 state, 12-D wrench (optionally taxels), absolute actions, control source = human (a demonstration),
 ground-truth stage labels, reward 1 on the success step. Only successful episodes are kept unless
-``--keep-failures``. Exit codes: 0 ok, 1 failed (e.g. not enough successful episodes), 2 bad arguments.
+``--keep_failures=true``. The first argument is the command; the flags after it are one draccus config
+(``RecordConfig``, ``RenderConfig``, ``ExpertConfig``; also from ``--config_path``), named as in lerobot-record
+(``--dataset.*``) and lerobot-eval (``--env.*``, ``--seed``, ``--eval.n_episodes``); ``torl-sim <command> --help``
+lists them. Exit codes: 0 ok, 1 failed (e.g. not enough successful episodes), 2 bad arguments.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from lerobot_torl.config_errors import ConfigError, check_choice, check_range, parse_subcommand_or_exit
 from lerobot_torl.envs.ids import SIM_ROBOT_TYPE
 from lerobot_torl.envs.tasks import TASKS
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def _check_task(task: str | None) -> None:
+    if task is None:
+        raise ConfigError(f"--env.task is required: one of {list(TASKS)}")
+    check_choice("--env.task", task, TASKS)
+
+
+@dataclass
+class SimTaskConfig:
+    """The latch-box twin (the names of lerobot-eval's --env.type=torl_latchbox)."""
+
+    task: str | None = None  # required: coffee_cup | latch | egg | full_task
+
+    def __post_init__(self) -> None:
+        if self.task is not None:
+            check_choice("--env.task", self.task, TASKS)
+
+
+@dataclass
+class RenderEnvConfig(SimTaskConfig):
+    """The latch-box twin and the size of its camera pictures."""
+
+    observation_height: int = 240  # camera image height in pixels (>= 16)
+    observation_width: int = 320  # camera image width in pixels (>= 16)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_range("--env.observation_height", self.observation_height, low=16)
+        check_range("--env.observation_width", self.observation_width, low=16)
+
+
+@dataclass
+class RecordEnvConfig(RenderEnvConfig):
+    """The latch-box twin the demonstrations are recorded on (lerobot-eval's --env.* names)."""
+
+    observation_height: int = 96  # camera image height in pixels (>= 16)
+    observation_width: int = 128  # camera image width in pixels (>= 16)
+    # false: the nominal scene, start poses and physics at their nominal values (tasks.Randomization, as
+    # lerobot-eval's --env.randomize=false); the learnability ladder's R0 rung (docs/reference.md)
+    randomize: bool = True
+    # false: clean fingertip signals (no noise, drift, quantisation)
+    sensor_realism: bool = True
+
+
+@dataclass
+class SimDatasetConfig:
+    """The dataset written (lerobot-record's --dataset.* names)."""
+
+    root: str | None = None  # required: dataset directory (written atomically)
+    repo_id: str | None = None  # dataset repo id; None = local/latchbox_<task>
+    num_episodes: int | None = None  # required: number of (successful) episodes to write
+    video: bool = True  # false: store PNG frames instead of MP4 videos
+    push_to_hub: bool = False  # push to the Hugging Face Hub as --dataset.repo_id after writing
+
+
+@dataclass
+class RecordConfig:
+    """torl-sim record: scripted demonstrations as a LeRobot v3 dataset in the project schema."""
+
+    env: RecordEnvConfig = field(default_factory=RecordEnvConfig)
+    dataset: SimDatasetConfig = field(default_factory=SimDatasetConfig)
+    seed: int = 0  # seed of the first attempt; attempt k uses seed + k
+    taxels: bool = False  # also store the 2 x (8, 6, 3) taxel arrays
+    clean_expert: bool = False  # true: the perfect expert; false: imperfect, teleoperation-like
+    keep_failures: bool = False  # also keep episodes that did not succeed
+    max_attempts: int | None = None  # episodes to try at most; None = 2 x --dataset.num_episodes + 5
+    overwrite: bool = False  # replace --dataset.root if it exists
+
+    def __post_init__(self) -> None:
+        _check_task(self.env.task)
+        if self.dataset.root is None:
+            raise ConfigError("--dataset.root is required: the dataset directory to write")
+        if self.dataset.num_episodes is None:
+            raise ConfigError("--dataset.num_episodes is required: the number of episodes to write")
+        check_range("--dataset.num_episodes", self.dataset.num_episodes, low=1)
+        if self.dataset.push_to_hub and not self.dataset.repo_id:
+            raise ConfigError(
+                "--dataset.push_to_hub=true needs --dataset.repo_id (e.g. your-name/latchbox_demos)"
+            )
+        check_range("--seed", self.seed, low=0)
+        check_range("--max_attempts", self.max_attempts, low=1, allow_none=True)
+        if self.max_attempts is None:
+            self.max_attempts = 2 * self.dataset.num_episodes + 5
+
+    @property
+    def repo_id(self) -> str:
+        return self.dataset.repo_id or f"local/latchbox_{self.env.task}"
+
+
+@dataclass
+class RenderConfig:
+    """torl-sim render: one picture per camera of a task, the expert a few steps in."""
+
+    env: RenderEnvConfig = field(default_factory=RenderEnvConfig)
+    output_dir: str | None = None  # required: directory for <task>_<camera>.png
+    seed: int = 0  # episode seed of the scene
+    step: int = 60  # expert steps before the pictures
+
+    def __post_init__(self) -> None:
+        _check_task(self.env.task)
+        if self.output_dir is None:
+            raise ConfigError("--output_dir is required: the directory for <task>_<camera>.png")
+        check_range("--seed", self.seed, low=0)
+        check_range("--step", self.step, low=0)
+
+
+@dataclass
+class ExpertEvalConfig:
+    """How many episodes (lerobot-eval's --eval.* names)."""
+
+    n_episodes: int = 10  # episodes to roll out
+
+
+@dataclass
+class ExpertConfig:
+    """torl-sim expert: run the scripted expert (no rendering) and print its success rate."""
+
+    env: SimTaskConfig = field(default_factory=SimTaskConfig)
+    eval: ExpertEvalConfig = field(default_factory=ExpertEvalConfig)
+    seed: int = 0  # seed of the first episode; episode k uses seed + k
+    clean_expert: bool = False  # true: the perfect expert; false: imperfect, teleoperation-like
+
+    def __post_init__(self) -> None:
+        _check_task(self.env.task)
+        check_range("--eval.n_episodes", self.eval.n_episodes, low=1)
+        check_range("--seed", self.seed, low=0)
 
 
 def _make_env(
@@ -58,30 +190,28 @@ def run_episode(env, expert, seed: int, on_step=None) -> dict:
     return info
 
 
-def cmd_record(args) -> int:
+def run_record(cfg: RecordConfig) -> int:
     from tqdm import tqdm
 
     from lerobot_torl.data import schema
     from lerobot_torl.data.io import DatasetWriter
     from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
 
+    task, episodes, out = cfg.env.task, cfg.dataset.num_episodes, cfg.dataset.root
+    image_size = (cfg.env.observation_height, cfg.env.observation_width)
     options = schema.SchemaOptions(
-        image_shape=(args.image_size[0], args.image_size[1], 3),
-        use_videos=not args.no_videos,
-        include_taxels=args.taxels,
+        image_shape=(image_size[0], image_size[1], 3),
+        use_videos=cfg.dataset.video,
+        include_taxels=cfg.taxels,
     )
-    env = _make_env(
-        args.task, args.image_size, args.taxels, realism=not args.no_realism, randomize=not args.no_randomize
-    )
-    expert = ScriptedExpert(args.task, Imperfection.none() if args.clean_expert else Imperfection())
-    repo_id = args.repo_id or f"local/latchbox_{args.task}"
+    env = _make_env(task, image_size, cfg.taxels, realism=cfg.env.sensor_realism, randomize=cfg.env.randomize)
+    expert = ScriptedExpert(task, Imperfection.none() if cfg.clean_expert else Imperfection())
+    repo_id = cfg.repo_id
     saved, attempts, failures = 0, 0, {}
-    progress = tqdm(total=args.episodes, desc=f"record {args.task}", unit="ep")
-    with DatasetWriter(
-        args.out, repo_id, options, robot_type=SIM_ROBOT_TYPE, overwrite=args.overwrite
-    ) as writer:
-        while saved < args.episodes and attempts < args.max_attempts:
-            seed = args.seed + attempts
+    progress = tqdm(total=episodes, desc=f"record {task}", unit="ep")
+    with DatasetWriter(out, repo_id, options, robot_type=SIM_ROBOT_TYPE, overwrite=cfg.overwrite) as writer:
+        while saved < episodes and attempts < cfg.max_attempts:
+            seed = cfg.seed + attempts
             attempts += 1
 
             def on_step(obs, action, info, reward, done):
@@ -90,7 +220,7 @@ def cmd_record(args) -> int:
                     wrench=obs["wrench"],
                     action=action,
                     images=dict(obs["pixels"]),
-                    taxels=dict(obs["tactile"]) if args.taxels else None,
+                    taxels=dict(obs["tactile"]) if cfg.taxels else None,
                     is_intervention=True,
                     stage=info["stage"],
                     reward=reward,
@@ -99,7 +229,7 @@ def cmd_record(args) -> int:
                 writer.add_frame(frame, task=env.task_description)
 
             final = run_episode(env, expert, seed, on_step)
-            if final["is_success"] or args.keep_failures:
+            if final["is_success"] or cfg.keep_failures:
                 writer.save_episode()
                 saved += 1
                 progress.update(1)
@@ -108,145 +238,75 @@ def cmd_record(args) -> int:
                 failures[final["failure"] or "timeout"] = failures.get(final["failure"] or "timeout", 0) + 1
             progress.set_postfix(attempts=attempts, failed=sum(failures.values()))
         progress.close()
-        if saved < args.episodes:
+        if saved < episodes:
             raise SystemExit(
-                f"torl-sim record: only {saved}/{args.episodes} successful episodes in {attempts} attempts "
-                f"(failures: {failures}); nothing was written to {args.out}"
+                f"torl-sim record: only {saved}/{episodes} successful episodes in {attempts} attempts "
+                f"(failures: {failures}); nothing was written to {out}"
             )
     env.close()
-    print(f"wrote {saved} episodes to {args.out} ({attempts} attempts, failures: {failures or 'none'})")
-    if args.push:
+    print(f"wrote {saved} episodes to {out} ({attempts} attempts, failures: {failures or 'none'})")
+    if cfg.dataset.push_to_hub:
         from dataset_tools.push import push  # the project's dataset card + upload
 
-        files = push(Path(args.out), repo_id)
+        files = push(Path(out), repo_id)
         print(f"pushed {len(files)} file(s) to https://huggingface.co/datasets/{repo_id}")
     return EXIT_OK
 
 
-def cmd_render(args) -> int:
+def run_render(cfg: RenderConfig) -> int:
     from PIL import Image
 
     from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
     from lerobot_torl.envs.latchbox_env import LatchBoxEnv
     from lerobot_torl.envs.model import CAMERAS
 
-    env = LatchBoxEnv(args.task, image_size=tuple(args.image_size), include_environment_state=True)
-    expert = ScriptedExpert(args.task, Imperfection.none())
-    out = Path(args.out)
+    task, image_size = cfg.env.task, (cfg.env.observation_height, cfg.env.observation_width)
+    env = LatchBoxEnv(task, image_size=image_size, include_environment_state=True)
+    expert = ScriptedExpert(task, Imperfection.none())
+    out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    obs, info = env.reset(seed=args.seed)
-    expert.reset(args.seed)
-    for _ in range(args.step):  # advance into the task so the pictures show contact
+    obs, info = env.reset(seed=cfg.seed)
+    expert.reset(cfg.seed)
+    for _ in range(cfg.step):  # advance into the task so the pictures show contact
         obs, _, terminated, _, info = env.step(expert.act(obs))
         if terminated:
             break
     for camera in CAMERAS:
-        path = out / f"{args.task}_{camera}.png"
-        Image.fromarray(env._render_camera(camera, tuple(args.image_size))).save(path)
+        path = out / f"{task}_{camera}.png"
+        Image.fromarray(env._render_camera(camera, image_size)).save(path)
         print(path)
     env.close()
     return EXIT_OK
 
 
-def cmd_expert(args) -> int:
+def run_expert(cfg: ExpertConfig) -> int:
     from tqdm import tqdm
 
     from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
 
-    env = _make_env(args.task, (96, 128), False, realism=True, pixels=False)
-    expert = ScriptedExpert(args.task, Imperfection.none() if args.clean_expert else Imperfection())
+    task, episodes = cfg.env.task, cfg.eval.n_episodes
+    env = _make_env(task, (96, 128), False, realism=True, pixels=False)
+    scripted = ScriptedExpert(task, Imperfection.none() if cfg.clean_expert else Imperfection())
     results = []
-    for k in tqdm(range(args.episodes), desc=f"expert {args.task}", unit="ep"):
-        info = run_episode(env, expert, args.seed + k)
+    for k in tqdm(range(episodes), desc=f"expert {task}", unit="ep"):
+        info = run_episode(env, scripted, cfg.seed + k)
         results.append(info)
         tqdm.write(
-            f"seed {args.seed + k}: {'success' if info['is_success'] else info['failure'] or 'timeout'} "
+            f"seed {cfg.seed + k}: {'success' if info['is_success'] else info['failure'] or 'timeout'} "
             f"(max fingertip force {info['max_fingertip_force']:.1f} N)"
         )
     rate = np.mean([r["is_success"] for r in results])
-    print(f"{args.task}: success {rate:.0%} over {args.episodes} seeds")
+    print(f"{task}: success {rate:.0%} over {episodes} seeds")
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="torl-sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = sub.add_parser(
-        "record", help="record scripted demonstrations as a LeRobot v3 dataset in the project schema"
-    )
-    p.add_argument("--task", required=True, choices=TASKS)
-    p.add_argument("--episodes", type=int, required=True, help="number of (successful) episodes to write")
-    p.add_argument("--out", required=True, help="dataset directory (written atomically)")
-    p.add_argument(
-        "--image-size",
-        type=int,
-        nargs=2,
-        default=[96, 128],
-        metavar=("H", "W"),
-        help="camera resolution (default 96 128)",
-    )
-    p.add_argument("--taxels", action="store_true", help="also store the 2 x (8, 6, 3) taxel arrays")
-    p.add_argument(
-        "--seed", type=int, default=0, help="seed of the first episode; episode k uses seed + k (default 0)"
-    )
-    p.add_argument("--repo-id", default=None, help="dataset repo id (default local/latchbox_<task>)")
-    p.add_argument("--no-videos", action="store_true", help="store PNG frames instead of MP4 videos")
-    p.add_argument(
-        "--no-realism", action="store_true", help="clean fingertip signals (no noise, drift, quantisation)"
-    )
-    p.add_argument(
-        "--no-randomize",
-        action="store_true",
-        help="nominal scene: start poses and physics at their nominal values (lerobot-eval's "
-        "--env.randomize=false, tasks.Randomization); the learnability ladder's R0 rung "
-        "(docs/reference.md)",
-    )
-    p.add_argument(
-        "--clean-expert", action="store_true", help="perfect expert (default: imperfect, teleoperation-like)"
-    )
-    p.add_argument("--keep-failures", action="store_true", help="also keep episodes that did not succeed")
-    p.add_argument(
-        "--max-attempts", type=int, default=None, help="episodes to try at most (default 2 x --episodes + 5)"
-    )
-    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    p.add_argument(
-        "--push", action="store_true", help="push to the Hugging Face Hub as --repo-id after writing"
-    )
-    p.set_defaults(func=cmd_record)
-
-    p = sub.add_parser("render", help="save one picture per camera of a task (the expert a few steps in)")
-    p.add_argument("--task", required=True, choices=TASKS)
-    p.add_argument("--out", required=True, help="directory for <task>_<camera>.png")
-    p.add_argument("--image-size", type=int, nargs=2, default=[240, 320], metavar=("H", "W"))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--step", type=int, default=60, help="expert steps before the pictures (default 60)")
-    p.set_defaults(func=cmd_render)
-
-    p = sub.add_parser("expert", help="run the scripted expert (no rendering) and print its success rate")
-    p.add_argument("--task", required=True, choices=TASKS)
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--clean-expert", action="store_true")
-    p.set_defaults(func=cmd_expert)
-    return parser
+COMMANDS = {"record": RecordConfig, "render": RenderConfig, "expert": ExpertConfig}
+RUNNERS = {"record": run_record, "render": run_render, "expert": run_expert}
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command == "record":
-        if args.push and not args.repo_id:
-            parser.error("--push needs --repo-id (e.g. your-name/latchbox_demos)")
-        if args.episodes < 1:
-            parser.error(f"--episodes must be >= 1, got {args.episodes}")
-        if args.max_attempts is None:
-            args.max_attempts = 2 * args.episodes + 5
-    if getattr(args, "image_size", None) is not None and min(args.image_size) < 16:
-        parser.error(f"--image-size must be at least 16 x 16, got {args.image_size}")
-    return args.func(args)
+    command, cfg = parse_subcommand_or_exit(COMMANDS, args=argv, prog="torl-sim", description=__doc__)
+    return RUNNERS[command](cfg)
 
 
 if __name__ == "__main__":

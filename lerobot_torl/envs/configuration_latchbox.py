@@ -14,9 +14,10 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from lerobot_torl.config_errors import ConfigError, check_range
+from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data import schema
-from lerobot_torl.envs.ids import EPISODE_STEPS, TASK_IDS, gym_id
+from lerobot_torl.envs.ids import EPISODE_STEPS, gym_id
+from lerobot_torl.envs.twin_config import LatchBoxTwinFields
 
 ENV_TYPE = "torl_latchbox"
 _ENV_STATE_DIM = 31  # len(lerobot_torl.envs.latchbox_env.ENV_STATE_NAMES); kept literal to stay import-light
@@ -24,31 +25,22 @@ _ENV_STATE_DIM = 31  # len(lerobot_torl.envs.latchbox_env.ENV_STATE_NAMES); kept
 
 @EnvConfig.register_subclass(ENV_TYPE)
 @dataclass
-class TorlLatchBoxEnv(EnvConfig):
-    """The MuJoCo latch-box twin of the Piper + Pika rig (20 Hz, absolute joint/gripper targets)."""
+class TorlLatchBoxEnv(LatchBoxTwinFields, EnvConfig):
+    """The MuJoCo latch-box twin of the Piper + Pika rig (20 Hz, absolute joint/gripper targets).
 
-    task: str | None = "coffee_cup"  # coffee_cup | latch | egg | full_task
+    task, episode_length, observation_height/width, sensor_realism and randomize come from
+    ``LatchBoxTwinFields`` (the names and defaults ``torl-online --env.type=torl_latchbox`` takes too)."""
+
     fps: int = schema.FPS
-    episode_length: int | None = None  # control steps; None = the task's default (400, full_task 1200)
-    observation_height: int = 96
-    observation_width: int = 128
     # Privileged object poses as `observation.environment_state`: for scripted policies only (torl_scripted).
     include_environment_state: bool = False
-    sensor_realism: bool = True  # fingertip noise, drift, quantisation, 100 Hz sampling
-    randomize: bool = True  # start poses and physics parameters from the episode seed
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.task not in TASK_IDS:
-            raise ConfigError(
-                f"--env.task={self.task!r} is not a latch-box task; expected one of {list(TASK_IDS)}"
-            )
+        self.check_twin_fields()
         if self.fps != schema.FPS:
             raise ConfigError(f"--env.fps must be {schema.FPS} (the twin's control rate), got {self.fps}")
-        check_range("--env.episode_length", self.episode_length, low=1, allow_none=True)
-        check_range("--env.observation_height", self.observation_height, low=16)
-        check_range("--env.observation_width", self.observation_width, low=16)
         image_shape = (self.observation_height, self.observation_width, 3)
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(schema.ACTION_DIM,)),

@@ -1,24 +1,35 @@
-"""``torl-eval``: the paper's evaluation protocol, its tables, and the latency benchmark.
+"""``torl-eval``: the paper's evaluation protocol, its tables, the latency benchmark and the open-loop check.
 
-  torl-eval protocol --policy.path=CKPT --env.type=torl_latchbox [--method NAME] [--tasks T ...] [--trials N] [--out DIR]
-  torl-eval table RUN.json [RUN.json ...] [--out TABLE.md]
-  torl-eval plots --policy.path=CKPT --dataset.root=DIR [--estimator DIR [--token-encoder DIR]] [--out DIR]
-  torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--device cuda]
-  torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames 64] [--draws 4]
+  torl-eval protocol --policy.path=CKPT [--env.task=latch] [--env.randomize=false] [--env.observation_height=48
+      --env.observation_width=64] [--trials=30] [--method=NAME] [--output_dir=outputs/eval]
+  torl-eval table --runs='[a.json,b.json]' [--output_path=TABLE.md]
+  torl-eval plots --policy.path=CKPT --dataset.root=DIR [--estimator_path=DIR [--token_encoder_path=DIR]]
+      [--output_dir=outputs/plots]
+  torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--policy.device=cuda] [--output_path=FILE.md]
+  torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames=64] [--draws=4]
 
 ``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
-task by default, no interventions, no updates) and writes ``<out>/<method>.json``; ``table`` renders
-several runs in the paper's layout next to the paper's real-robot numbers.
+task by default, no interventions, no updates) and writes ``<output_dir>/<method>.json``; ``table`` renders
+several runs in the paper's layout next to the paper's real-robot numbers. The first argument is the
+command; the flags after it are that command's draccus config (``torl-eval <command> --help`` lists them).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_torl.config_errors import (
+    ConfigError,
+    check_choice,
+    check_dir,
+    check_range,
+    parse_subcommand_or_exit,
+)
+from lerobot_torl.data.io import atomic_write_text
 from lerobot_torl.eval.protocol import (
     PAPER_ONLINE_ABLATIONS,
     PAPER_REFERENCE_ABLATIONS,
@@ -32,6 +43,153 @@ from lerobot_torl.eval.protocol import (
     write_json,
 )
 
+PROTOCOL_ENV_TYPE = "torl_latchbox"  # the protocol's scenes, seeds and judges are the sim twin's
+
+
+@dataclass
+class EvalPolicyConfig:
+    path: str | None = None  # LeRobot checkpoint directory (.../checkpoints/N/pretrained_model)
+    device: str = "cpu"
+
+
+@dataclass
+class EvalDatasetConfig:
+    root: str | None = None  # LeRobot dataset in the project schema
+
+
+@dataclass
+class ProtocolEnvConfig:
+    type: str = PROTOCOL_ENV_TYPE
+    # One subtask (coffee_cup, latch, egg, full_task); None scores all four.
+    task: str | None = None
+    # false: the nominal scene on every seed (the learnability ladder's R0, docs/reference.md); true: the
+    # protocol's randomised scenes.
+    randomize: bool = True
+    # Camera size the policy was trained on; None keeps the twin's default (96 x 128).
+    observation_height: int | None = None
+    observation_width: int | None = None
+
+    def image_size(self) -> tuple[int, int] | None:
+        if (self.observation_height is None) != (self.observation_width is None):
+            raise ConfigError("--env.observation_height and --env.observation_width go together")
+        if self.observation_height is None:
+            return None
+        check_range("--env.observation_height", self.observation_height, 1)
+        check_range("--env.observation_width", self.observation_width, 1)
+        return (self.observation_height, self.observation_width)
+
+
+@dataclass
+class ProtocolConfig:
+    policy: EvalPolicyConfig = field(default_factory=EvalPolicyConfig)
+    env: ProtocolEnvConfig = field(default_factory=ProtocolEnvConfig)
+    trials: int | None = None  # trials per task (default: configs/eval_protocol.yaml, 30)
+    split_path: str | None = None  # scoring split YAML (default: the shipped configs/eval_protocol.yaml)
+    method: str | None = None  # row name in the tables (default: the run folder name)
+    output_dir: str = "outputs/eval"  # folder for <method>.json
+
+    def check(self) -> None:
+        if not self.policy.path:
+            raise ConfigError("torl-eval protocol needs --policy.path (a checkpoint directory)")
+        check_dir("--policy.path", self.policy.path)
+        if self.env.type != PROTOCOL_ENV_TYPE:
+            raise ConfigError(
+                f"--env.type={self.env.type}: the protocol runs on the sim twin ({PROTOCOL_ENV_TYPE})"
+            )
+        if self.env.task is not None:
+            check_choice("--env.task", self.env.task, TASKS)
+        check_range("--trials", self.trials, 1, allow_none=True)
+        self.env.image_size()
+
+
+@dataclass
+class TableConfig:
+    runs: list[str] = field(default_factory=list)  # protocol JSONs written by torl-eval protocol
+    output_path: str | None = None  # also write the tables (Markdown) here
+
+    def check(self) -> None:
+        if not self.runs:
+            raise ConfigError(
+                "torl-eval table needs --runs='[a.json,b.json]' (files from torl-eval protocol)"
+            )
+        missing = [run for run in self.runs if not Path(run).is_file()]
+        if missing:
+            raise ConfigError(f"--runs: no such file {missing}")
+
+
+@dataclass
+class PlotsConfig:
+    policy: EvalPolicyConfig = field(
+        default_factory=EvalPolicyConfig
+    )  # a reference that predicts future wrench
+    dataset: EvalDatasetConfig = field(default_factory=EvalDatasetConfig)
+    estimator_path: str | None = None  # stage estimator directory (adds stage_trace.png)
+    token_encoder_path: str | None = (
+        None  # the reference's token encoder (an estimator with the z_vla stream)
+    )
+    episode_index: int = 0  # episode of the stage trace
+    queries: int = 4  # contact query times in the Fig. 13 panel
+    output_dir: str = "outputs/plots"
+
+    def check(self) -> None:
+        if not (self.policy.path and self.dataset.root):
+            raise ConfigError("torl-eval plots needs --policy.path and --dataset.root")
+        check_dir("--policy.path", self.policy.path)
+        check_dir("--dataset.root", self.dataset.root)
+        check_dir("--estimator_path", self.estimator_path)
+        check_dir("--token_encoder_path", self.token_encoder_path)
+        check_range("--episode_index", self.episode_index, 0)
+        check_range("--queries", self.queries, 1)
+
+
+@dataclass
+class LatencyBaseConfig:
+    path: str | None = None  # fusion=none torl_reference checkpoint (the pi0.5-style base)
+
+
+@dataclass
+class LatencyEnvConfig:
+    task: str = "latch"  # sim task the observation comes from
+    observation_height: int = 48
+    observation_width: int = 64
+
+
+@dataclass
+class LatencyConfig:
+    base: LatencyBaseConfig = field(default_factory=LatencyBaseConfig)
+    policy: EvalPolicyConfig = field(default_factory=EvalPolicyConfig)  # deployable torl policy (torl-deploy)
+    env: LatencyEnvConfig = field(default_factory=LatencyEnvConfig)
+    stage: str = "latch_lock"  # refined stage whose actor is timed
+    warmup: int = 5  # warm-up calls per row (paper: 5)
+    calls: int = 30  # timed calls per row (paper: 30)
+    output_path: str | None = None  # also write the table (Markdown) here
+
+    def check(self) -> None:
+        if not (self.base.path and self.policy.path):
+            raise ConfigError("torl-eval latency needs --base.path and --policy.path")
+        check_dir("--base.path", self.base.path)
+        check_dir("--policy.path", self.policy.path)
+        check_choice("--env.task", self.env.task, TASKS)
+        check_range("--warmup", self.warmup, 0)
+        check_range("--calls", self.calls, 1)
+
+
+@dataclass
+class OpenLoopConfig:
+    policy: EvalPolicyConfig = field(default_factory=EvalPolicyConfig)  # torl_reference checkpoint
+    dataset: EvalDatasetConfig = field(default_factory=EvalDatasetConfig)  # the dataset it was trained on
+    frames: int = 64  # random training frames
+    draws: int = 4  # flow-matching noise draws per frame
+    seed: int = 0
+
+    def check(self) -> None:
+        if not (self.policy.path and self.dataset.root):
+            raise ConfigError("torl-eval open-loop needs --policy.path and --dataset.root")
+        check_dir("--policy.path", self.policy.path)
+        check_dir("--dataset.root", self.dataset.root)
+        check_range("--frames", self.frames, 1)
+        check_range("--draws", self.draws, 1)
+
 
 def protocol_actor_factory(policy_path: str, device: str, method: str):
     """task id -> actor; the policy is prompted with the env's task description, as lerobot-eval does
@@ -42,24 +200,23 @@ def protocol_actor_factory(policy_path: str, device: str, method: str):
     return lambda task: LeRobotPolicyActor(policy_path, TASK_DESCRIPTIONS[task], device=device, name=method)
 
 
-def _protocol(args) -> int:
-    if args.env_type != "torl_latchbox":
-        print(
-            f"error: --env.type={args.env_type}: the protocol runs on the sim twin (torl_latchbox)",
-            file=sys.stderr,
-        )
-        return 2
-    split = load_split(args.split, trials=args.trials)
-    tasks = tuple(args.tasks or ([args.env_task] if args.env_task else TASKS))
-    method = args.method or Path(args.policy_path).resolve().parent.parent.name
-    env_kwargs = {"image_size": tuple(args.image_size)} if args.image_size else {}
-    env_kwargs["randomize"] = args.env_randomize
+def run_protocol_command(cfg: ProtocolConfig) -> int:
+    split = load_split(cfg.split_path, trials=cfg.trials)
+    tasks = (cfg.env.task,) if cfg.env.task else TASKS
+    method = cfg.method or Path(cfg.policy.path).resolve().parent.parent.name
+    image_size = cfg.env.image_size()
+    env_kwargs = {"image_size": image_size} if image_size else {}
+    env_kwargs["randomize"] = cfg.env.randomize
     results = run_protocol(
-        protocol_actor_factory(args.policy_path, args.device, method), tasks, split, env_kwargs=env_kwargs
+        protocol_actor_factory(cfg.policy.path, cfg.policy.device, method),
+        tasks,
+        split,
+        env_kwargs=env_kwargs,
     )
     payload = results_to_json(method, results, split)
-    payload["randomize"] = args.env_randomize
-    out = write_json(payload, Path(args.out) / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', method).strip('_')}.json")
+    payload["randomize"] = cfg.env.randomize
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", method).strip("_")
+    out = write_json(payload, Path(cfg.output_dir) / f"{name}.json")
     print(main_table([payload]))
     print()
     print(failure_table([payload]))
@@ -67,63 +224,58 @@ def _protocol(args) -> int:
     return 0
 
 
-def _table(args) -> int:
-    runs = [json.loads(Path(p).read_text()) for p in args.runs]
-    text = (
-        "\n\n".join(
-            [
-                main_table(runs),
-                failure_table(runs),
-                ablation_table(
-                    runs, PAPER_REFERENCE_ABLATIONS, "Reference ablations (name a run after a row to fill it)"
-                ),
-                ablation_table(runs, PAPER_ONLINE_ABLATIONS, "Online ablations"),
-            ]
-        )
-        + "\n"
-    )
-    if args.out:
-        Path(args.out).write_text(text)
+def run_table_command(cfg: TableConfig) -> int:
+    runs = [json.loads(Path(p).read_text()) for p in cfg.runs]
+    tables = [
+        main_table(runs),
+        failure_table(runs),
+        ablation_table(
+            runs, PAPER_REFERENCE_ABLATIONS, "Reference ablations (name a run after a row to fill it)"
+        ),
+        ablation_table(runs, PAPER_ONLINE_ABLATIONS, "Online ablations"),
+    ]
+    text = "\n\n".join(tables) + "\n"
+    if cfg.output_path:
+        atomic_write_text(cfg.output_path, text)
     print(text)
     return 0
 
 
-def _latency(args) -> int:
+def run_latency_command(cfg: LatencyConfig) -> int:
     from lerobot_torl.eval.latency import latency_table, measure
 
     rows, sizes = measure(
-        args.base_path,
-        args.policy_path,
-        stage=args.stage,
-        task=args.task,
-        image_size=tuple(args.image_size),
-        device=args.device,
-        warmup=args.warmup,
-        calls=args.calls,
+        cfg.base.path,
+        cfg.policy.path,
+        stage=cfg.stage,
+        task=cfg.env.task,
+        image_size=(cfg.env.observation_height, cfg.env.observation_width),
+        device=cfg.policy.device,
+        warmup=cfg.warmup,
+        calls=cfg.calls,
     )
-    text = latency_table(rows, sizes, args.device, args.warmup, args.calls)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+    text = latency_table(rows, sizes, cfg.policy.device, cfg.warmup, cfg.calls)
+    if cfg.output_path:
+        atomic_write_text(cfg.output_path, text + "\n")
     print(text)
     return 0
 
 
-def _plots(args) -> int:
+def run_plots_command(cfg: PlotsConfig) -> int:
     from lerobot_torl.eval.plots import future_wrench_figures, stage_trace_figure
 
     paths = future_wrench_figures(
-        args.policy_path, args.dataset_root, args.out, queries=args.queries, device=args.device
+        cfg.policy.path, cfg.dataset.root, cfg.output_dir, queries=cfg.queries, device=cfg.policy.device
     )
-    if args.estimator:
+    if cfg.estimator_path:
         paths.append(
             stage_trace_figure(
-                args.estimator,
-                args.dataset_root,
-                args.episode,
-                args.out,
-                reference_path=args.policy_path,
-                token_encoder_path=args.token_encoder,
+                cfg.estimator_path,
+                cfg.dataset.root,
+                cfg.episode_index,
+                cfg.output_dir,
+                reference_path=cfg.policy.path,
+                token_encoder_path=cfg.token_encoder_path,
             )
         )
     for path in paths:
@@ -131,139 +283,46 @@ def _plots(args) -> int:
     return 0
 
 
-def _open_loop(args) -> int:
+def run_open_loop_command(cfg: OpenLoopConfig) -> int:
     from lerobot_torl.eval.open_loop import open_loop_report
 
     report = open_loop_report(
-        args.policy_path,
-        args.dataset_root,
-        frames=args.frames,
-        draws=args.draws,
-        seed=args.seed,
-        device=args.device,
+        cfg.policy.path,
+        cfg.dataset.root,
+        frames=cfg.frames,
+        draws=cfg.draws,
+        seed=cfg.seed,
+        device=cfg.policy.device,
     )
     print(report.table())
     return 0
 
 
-def _bool(text: str) -> bool:
-    if text.lower() not in ("true", "false"):
-        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-    return text.lower() == "true"
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="torl-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    p = sub.add_parser("protocol", help="score a policy on the held-out split (N trials per task)")
-    p.add_argument(
-        "--policy.path",
-        dest="policy_path",
-        required=True,
-        help="LeRobot checkpoint (…/checkpoints/N/pretrained_model)",
-    )
-    p.add_argument("--env.type", dest="env_type", default="torl_latchbox")
-    p.add_argument("--env.task", dest="env_task", choices=TASKS, default=None, help="score one task only")
-    p.add_argument(
-        "--tasks", nargs="+", choices=TASKS, default=None, help="tasks to score (default: all four)"
-    )
-    p.add_argument(
-        "--env.randomize",
-        dest="env_randomize",
-        type=_bool,
-        default=True,
-        metavar="{true,false}",
-        help="false: the nominal scene on every seed (the learnability ladder's R0, docs/reference.md); "
-        "default true, the protocol's randomised scenes",
-    )
-    p.add_argument(
-        "--trials", type=int, default=None, help="trials per task (default: configs/eval_protocol.yaml, 30)"
-    )
-    p.add_argument(
-        "--split", default=None, help="scoring split YAML (default: the shipped configs/eval_protocol.yaml)"
-    )
-    p.add_argument("--method", default=None, help="row name in the tables (default: the run folder name)")
-    p.add_argument(
-        "--image-size",
-        nargs=2,
-        type=int,
-        default=None,
-        metavar=("H", "W"),
-        help="camera size the policy was trained on",
-    )
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--out", default="outputs/eval", help="folder for <method>.json")
-    p.set_defaults(func=_protocol)
-    p = sub.add_parser("latency", help="the paper's Table 10: per-component and end-to-end query latency")
-    p.add_argument(
-        "--base.path",
-        dest="base_path",
-        required=True,
-        help="fusion=none torl_reference checkpoint (the pi0.5-style base)",
-    )
-    p.add_argument(
-        "--policy.path",
-        dest="policy_path",
-        required=True,
-        help="deployable torl policy (torl-deploy) with estimator + refiner",
-    )
-    p.add_argument("--stage", default="latch_lock", help="refined stage whose actor is timed")
-    p.add_argument("--task", default="latch", help="sim task the observation comes from")
-    p.add_argument("--image-size", nargs=2, type=int, default=(48, 64), metavar=("H", "W"))
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--warmup", type=int, default=5, help="warm-up calls per row (paper: 5)")
-    p.add_argument("--calls", type=int, default=30, help="timed calls per row (paper: 30)")
-    p.add_argument("--out", default=None, help="also write the table (Markdown) here")
-    p.set_defaults(func=_latency)
-    p = sub.add_parser("plots", help="Figs. 11/13 (future wrench) and 9 (stage trace) from trained parts")
-    p.add_argument(
-        "--policy.path",
-        dest="policy_path",
-        required=True,
-        help="torl_reference checkpoint that predicts future wrench",
-    )
-    p.add_argument("--dataset.root", dest="dataset_root", required=True, help="dataset in the project schema")
-    p.add_argument("--estimator", default=None, help="stage estimator directory (adds stage_trace.png)")
-    p.add_argument(
-        "--token-encoder",
-        dest="token_encoder",
-        default=None,
-        help="the reference's token encoder (an estimator with the z_vla stream reads it)",
-    )
-    p.add_argument("--episode", type=int, default=0, help="episode of the stage trace")
-    p.add_argument("--queries", type=int, default=4, help="contact query times in the Fig. 13 panel")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--out", default="outputs/plots")
-    p.set_defaults(func=_plots)
-    p = sub.add_parser(
-        "open-loop",
-        help="a torl_reference checkpoint's action error on its training frames "
-        "vs the demonstrator's command - state gap",
-    )
-    p.add_argument("--policy.path", dest="policy_path", required=True, help="torl_reference checkpoint")
-    p.add_argument("--dataset.root", dest="dataset_root", required=True, help="dataset it was trained on")
-    p.add_argument("--frames", type=int, default=64, help="random frames (default %(default)s)")
-    p.add_argument(
-        "--draws", type=int, default=4, help="flow-matching noise draws per frame (default %(default)s)"
-    )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
-    p.set_defaults(func=_open_loop)
-    p = sub.add_parser("table", help="render protocol runs in the paper's layout")
-    p.add_argument("runs", nargs="+")
-    p.add_argument("--out", default=None)
-    p.set_defaults(func=_table)
-    return parser
+COMMANDS = {
+    "protocol": (ProtocolConfig, run_protocol_command),
+    "table": (TableConfig, run_table_command),
+    "plots": (PlotsConfig, run_plots_command),
+    "latency": (LatencyConfig, run_latency_command),
+    "open-loop": (OpenLoopConfig, run_open_loop_command),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")  # the sim renders headless unless told otherwise
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    command, cfg = parse_subcommand_or_exit(
+        {name: config for name, (config, _) in COMMANDS.items()},
+        args=argv,
+        prog="torl-eval",
+        description=__doc__,
+    )
+    try:
+        cfg.check()
+    except ConfigError as exc:
+        print(f"torl-eval {command}: error: {exc}", file=sys.stderr)
+        return 2
+    return COMMANDS[command][1](cfg)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """Stage II configuration: the paper's Table 5 numbers as documented draccus dataclasses.
 
-YAML copies live in ``configs/stage2.yaml`` (learner/schedule) and ``configs/refiners/<stage>.yaml``
-(per-stage network depth); ``load_refiner_config`` / ``load_stage2_config`` read them.
+YAML copies: ``configs/stage2.yaml`` is torl-online's learner/schedule settings in ``TorlOnlineConfig``'s own
+layout, read by draccus (``torl-online --config_path=configs/stage2.yaml``; without it the defaults below
+apply, the same numbers); ``configs/estimator.yaml`` (``load_estimator_config``, torl-stage train) and
+``configs/refiners/<stage>.yaml`` (per-stage network depth, ``load_refiner_config``).
 """
 
 from __future__ import annotations
@@ -164,7 +166,7 @@ def _configs_dir() -> Path:
     # The repository's configs/ is the shipped package lerobot_torl.configs (works installed or editable).
     from lerobot_torl.configs import config_path
 
-    return config_path("stage2.yaml").parent
+    return config_path("estimator.yaml").parent
 
 
 def _from_dict(cls, data: dict, where: str):
@@ -196,17 +198,10 @@ def load_refiner_config(stage: str, path: str | Path | None = None, **overrides)
     return _from_dict(RefinerConfig, data, str(path))
 
 
-def load_stage2_config(
-    path: str | Path | None = None,
-) -> tuple[LearnerConfig, ScheduleConfig, EstimatorConfig]:
-    """Read ``configs/stage2.yaml`` (sections learner, schedule, estimator)."""
-    path = Path(path) if path is not None else _configs_dir() / "stage2.yaml"
-    data = yaml.safe_load(Path(path).read_text()) or {}
-    unknown = sorted(set(data) - {"learner", "schedule", "estimator"})
-    if unknown:
-        raise ValueError(f"{path}: unknown sections {unknown}; expected learner, schedule, estimator")
-    return (
-        _from_dict(LearnerConfig, data.get("learner", {}), f"{path}:learner"),
-        _from_dict(ScheduleConfig, data.get("schedule", {}), f"{path}:schedule"),
-        _from_dict(EstimatorConfig, data.get("estimator", {}), f"{path}:estimator"),
-    )
+def load_estimator_config(path: str | Path | None = None) -> EstimatorConfig:
+    """Read ``configs/estimator.yaml`` (or ``path``) into an ``EstimatorConfig`` (what torl-stage train starts from).
+
+    The learner and schedule settings are no longer read here: torl-online parses them with draccus, from its
+    flags and ``--config_path`` (``configs/stage2.yaml``)."""
+    path = Path(path) if path is not None else _configs_dir() / "estimator.yaml"
+    return _from_dict(EstimatorConfig, yaml.safe_load(Path(path).read_text()) or {}, str(path))

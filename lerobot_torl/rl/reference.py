@@ -152,7 +152,7 @@ def token_encoder_width(
     token_encoder_path: str | None, z_vla_dim: int | None = None, flag_prefix: str = "--"
 ) -> int:
     """z_vla's width read from a trained token encoder (the refiner's z_vla comes from it); ``flag_prefix``
-    names the CLI flags in the errors (``--env.`` for the sim, ``--`` on the robot)."""
+    names the CLI flags in the errors (``--env.`` for torl-online, sim or robot; ``--`` for torl-stage)."""
     if token_encoder_path is None:
         raise ValueError(
             f"{flag_prefix}reference_path needs {flag_prefix}token_encoder_path (the refiner's z_vla comes from the frozen token encoder)"

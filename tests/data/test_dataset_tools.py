@@ -58,10 +58,10 @@ def test_from_state_splits_wrench_out_of_state_and_validates(tmp_path, capsys):
     src = write_stock_recording(tmp_path / "stock")
     before = tree_digest(src)
     out = tmp_path / "converted"
-    assert main(["from-state", str(src), "--out", str(out)]) == 0
+    assert main(["from-state", f"--dataset.root={src}", f"--output_dir={out}"]) == 0
     assert tree_digest(src) == before, "from-state must never modify its input"
     capsys.readouterr()
-    assert main(["validate", str(out)]) == 0, capsys.readouterr().out
+    assert main(["validate", f"--dataset.root={out}"]) == 0, capsys.readouterr().out
     cols = load_columns(
         out,
         [
@@ -93,9 +93,11 @@ def test_from_state_splits_wrench_out_of_state_and_validates(tmp_path, capsys):
 
 
 def test_from_state_rejects_missing_wrench_names_and_same_output(tmp_path, synthetic_dataset, capsys):
-    assert main(["from-state", str(synthetic_dataset), "--out", str(synthetic_dataset)]) == 1
+    assert (
+        main(["from-state", f"--dataset.root={synthetic_dataset}", f"--output_dir={synthetic_dataset}"]) == 1
+    )
     assert "never modifies its input" in capsys.readouterr().err
-    assert main(["from-state", str(synthetic_dataset), "--out", str(tmp_path / "o")]) == 1
+    assert main(["from-state", f"--dataset.root={synthetic_dataset}", f"--output_dir={tmp_path / 'o'}"]) == 1
     assert "expected the joint/gripper names" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
@@ -103,14 +105,14 @@ def test_from_state_rejects_missing_wrench_names_and_same_output(tmp_path, synth
 def test_label_stages_writes_ranges_and_rejects_bad_ranges(dataset_copy, tmp_path, capsys):
     good = tmp_path / "ranges.csv"
     good.write_text("episode,start,end,stage\n0,2,6,cup_insert\n1,10,30,egg_place\n")
-    assert main(["label-stages", str(dataset_copy), "--ranges", str(good)]) == 0
+    assert main(["label-stages", f"--dataset.root={dataset_copy}", f"--ranges={good}"]) == 0
     cols = load_columns(dataset_copy, ["episode_index", "frame_index", schema.STAGE])
     want = np.zeros(60, np.int64)
     want[2:6] = 1
     want[30 + 10 : 60] = 4
     np.testing.assert_array_equal(cols[schema.STAGE], want)
     capsys.readouterr()
-    assert main(["validate", str(dataset_copy)]) == 0
+    assert main(["validate", f"--dataset.root={dataset_copy}"]) == 0
 
     before = tree_digest(dataset_copy)
     cases = {
@@ -123,7 +125,7 @@ def test_label_stages_writes_ranges_and_rejects_bad_ranges(dataset_copy, tmp_pat
     for body, message in cases.items():
         bad = tmp_path / "bad.csv"
         bad.write_text("episode,start,end,stage\n" + body)
-        assert main(["label-stages", str(dataset_copy), "--ranges", str(bad)]) == 1
+        assert main(["label-stages", f"--dataset.root={dataset_copy}", f"--ranges={bad}"]) == 1
         assert message in capsys.readouterr().err
     assert tree_digest(dataset_copy) == before
 
@@ -133,7 +135,17 @@ def test_label_stages_accepts_json_and_writes_to_a_new_dataset(synthetic_dataset
     ranges.write_text(json.dumps([{"episode": 1, "start": 0, "end": 3, "stage": 3}]))
     out = tmp_path / "labelled"
     before = tree_digest(synthetic_dataset)
-    assert main(["label-stages", str(synthetic_dataset), "--ranges", str(ranges), "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "label-stages",
+                f"--dataset.root={synthetic_dataset}",
+                f"--ranges={ranges}",
+                f"--output_dir={out}",
+            ]
+        )
+        == 0
+    )
     assert tree_digest(synthetic_dataset) == before
     stage = load_columns(out, [schema.STAGE])[schema.STAGE]
     assert list(stage[30:34]) == [3, 3, 3, 0] and stage[:30].sum() == 0
@@ -141,7 +153,7 @@ def test_label_stages_accepts_json_and_writes_to_a_new_dataset(synthetic_dataset
 
 def test_stats_recomputes_numeric_columns_like_numpy(dataset_copy):
     (dataset_copy / "meta" / "stats.json").write_text(json.dumps({}))
-    assert main(["stats", str(dataset_copy)]) == 0
+    assert main(["stats", f"--dataset.root={dataset_copy}"]) == 0
     stats = json.loads((dataset_copy / "meta" / "stats.json").read_text())
     wrench = np.stack([expected_wrench(e, f) for e in range(2) for f in range(30)])
     np.testing.assert_allclose(stats[schema.WRENCH]["mean"], wrench.mean(0), rtol=1e-5)
@@ -152,7 +164,7 @@ def test_stats_recomputes_numeric_columns_like_numpy(dataset_copy):
 
 
 def test_info_reports_counts_ratio_and_stage_histogram(synthetic_dataset, capsys):
-    assert main(["info", str(synthetic_dataset), "--json"]) == 0
+    assert main(["info", f"--dataset.root={synthetic_dataset}", "--json=true"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["episodes"] == 2 and summary["frames"] == 60
     assert summary["intervention_ratio"] == pytest.approx(10 / 60)
@@ -161,7 +173,7 @@ def test_info_reports_counts_ratio_and_stage_histogram(synthetic_dataset, capsys
         [0.0, float(expected_wrench(1, 29)[0])], abs=1e-5
     )
     assert set(summary["cameras"]) == set(schema.CAMERAS)
-    assert main(["info", str(synthetic_dataset)]) == 0
+    assert main(["info", f"--dataset.root={synthetic_dataset}"]) == 0
     assert "robot piper_pika (real rig:" in capsys.readouterr().out
 
 
@@ -178,12 +190,25 @@ def test_plot_writes_a_png_figure(synthetic_dataset, tmp_path):
     from PIL import Image
 
     out = tmp_path / "ep1.png"
-    assert main(["plot", str(synthetic_dataset), "--episode", "1", "--out", str(out)]) == 0
+    assert (
+        main(["plot", f"--dataset.root={synthetic_dataset}", "--episode_index=1", f"--output_path={out}"])
+        == 0
+    )
     image = Image.open(out)
     assert image.format == "PNG" and image.size[0] > 800 and image.size[1] > 800
     pixels = np.asarray(image.convert("RGB"))
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 50, "figure should contain traces, bands and text"
-    assert main(["plot", str(synthetic_dataset), "--episode", "9", "--out", str(tmp_path / "x.png")]) == 1
+    assert (
+        main(
+            [
+                "plot",
+                f"--dataset.root={synthetic_dataset}",
+                "--episode_index=9",
+                f"--output_path={tmp_path / 'x.png'}",
+            ]
+        )
+        == 1
+    )
 
 
 def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, monkeypatch):
@@ -199,7 +224,10 @@ def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, 
     def axis(fig, ylabel):
         return next(ax for ax in fig.axes if ax.get_ylabel() == ylabel)
 
-    assert main(["plot", str(root), "--episode", "0", "--out", str(tmp_path / "p.png")]) == 0
+    assert (
+        main(["plot", f"--dataset.root={root}", "--episode_index=0", f"--output_path={tmp_path / 'p.png'}"])
+        == 0
+    )
     fig = figures[-1]
     fig.canvas.draw()
     human = np.array([expected_human(f, 30) for f in range(30)])
@@ -222,11 +250,33 @@ def test_plot_layout_band_own_gripper_axis_outside_legends_and_taxels(tmp_path, 
     images = [ax.images[0].get_array() for ax in fig.axes if ax.images]
     assert len(images) == 2 and images[0].shape == schema.TAXEL_SHAPE[:2]
     np.testing.assert_allclose([images[0][0, 0], images[1][0, 0]], [0.29, 1.29], rtol=1e-5)
-    assert main(["plot", str(root), "--episode", "0", "--frame", "3", "--out", str(tmp_path / "p.png")]) == 0
+    assert (
+        main(
+            [
+                "plot",
+                f"--dataset.root={root}",
+                "--episode_index=0",
+                "--frame=3",
+                f"--output_path={tmp_path / 'p.png'}",
+            ]
+        )
+        == 0
+    )
     np.testing.assert_allclose(
         [ax.images[0].get_array()[0, 0] for ax in figures[-1].axes if ax.images], [0.03, 1.03], rtol=1e-5
     )
-    assert main(["plot", str(root), "--episode", "0", "--frame", "30", "--out", str(tmp_path / "p.png")]) == 1
+    assert (
+        main(
+            [
+                "plot",
+                f"--dataset.root={root}",
+                "--episode_index=0",
+                "--frame=30",
+                f"--output_path={tmp_path / 'p.png'}",
+            ]
+        )
+        == 1
+    )
 
 
 def test_viz_logs_wrench_taxels_stage_and_control_source_beside_lerobots_entities(tmp_path):
@@ -240,7 +290,7 @@ def test_viz_logs_wrench_taxels_stage_and_control_source_beside_lerobots_entitie
         tmp_path / "taxels", episodes=2, length=30, cameras=("global",), include_taxels=True
     )
     out = tmp_path / "viz" / "ep1.rrd"
-    assert main(["viz", str(root), "--episode", "1", "--save", str(out)]) == 0
+    assert main(["viz", f"--dataset.root={root}", "--episode_index=1", f"--output_path={out}"]) == 0
     assert out.is_file() and not list(out.parent.glob(".*.tmp"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
@@ -266,7 +316,7 @@ def test_viz_logs_wrench_taxels_stage_and_control_source_beside_lerobots_entitie
         "control -> human",
         "control -> policy",
     ]
-    assert main(["viz", str(root), "--episode", "5", "--save", str(out)]) == 1
+    assert main(["viz", f"--dataset.root={root}", "--episode_index=5", f"--output_path={out}"]) == 1
 
 
 def test_viz_without_rerun_says_which_extra_to_install(synthetic_dataset, monkeypatch, capsys):
@@ -280,12 +330,22 @@ def test_viz_without_rerun_says_which_extra_to_install(synthetic_dataset, monkey
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_rerun)
-    assert main(["viz", str(synthetic_dataset), "--save", "x.rrd"]) == 1
+    assert main(["viz", f"--dataset.root={synthetic_dataset}", "--output_path=x.rrd"]) == 1
     assert "pip install 'lerobot_policy_torl[viz]'" in capsys.readouterr().err
 
 
 def test_push_dry_run_lists_files_and_prints_the_tactile_card(synthetic_dataset, capsys):
-    assert main(["push", str(synthetic_dataset), "--repo-id", "someone/latchbox", "--dry-run"]) == 0
+    assert (
+        main(
+            [
+                "push",
+                f"--dataset.root={synthetic_dataset}",
+                "--dataset.repo_id=someone/latchbox",
+                "--dry_run=true",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "meta/info.json" in out and "data/chunk-000/file-000.parquet" in out
     assert (
@@ -296,3 +356,64 @@ def test_push_dry_run_lists_files_and_prints_the_tactile_card(synthetic_dataset,
     assert "https://arxiv.org/abs/2606.09337" in paper and "TORL-VLA" in paper
     assert "arXiv:2606.09337" in out.split("## Citation", 1)[1]
     assert "[More Information Needed]" not in paper
+
+
+def test_flags_are_lerobots_and_a_bad_one_is_one_error_line(synthetic_dataset, tmp_path, monkeypatch, capsys):
+    """The dataset is --dataset.root (or --dataset.repo_id under $HF_LEROBOT_HOME), never positional; a missing
+    or bad flag is one ``error:`` line naming it, exit 2; each command lists its own flags."""
+    cases = {
+        ("validate",): "--dataset.root is required",
+        ("validate", f"--dataset.root={synthetic_dataset}", "--max_per_check=-1"): "--max_per_check must be",
+        ("from-state", f"--dataset.root={synthetic_dataset}"): "--output_dir is required",
+        ("label-stages", f"--dataset.root={synthetic_dataset}"): "--ranges is required",
+        ("push", f"--dataset.root={synthetic_dataset}"): "--dataset.repo_id is required",
+        ("plot", f"--dataset.root={synthetic_dataset}", "--episode_index=one"): "episode_index",
+    }
+    for argv, message in cases.items():
+        with pytest.raises(SystemExit) as exit_info:
+            main(list(argv))
+        err = capsys.readouterr().err.strip()
+        assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and message in err, (argv, err)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["validate", str(synthetic_dataset)])  # the old positional path
+    assert exit_info.value.code == 2 and "unrecognized arguments" in capsys.readouterr().err
+
+    home = tmp_path / "home"
+    (home / "someone").mkdir(parents=True)
+    (home / "someone" / "latchbox").symlink_to(synthetic_dataset)
+    monkeypatch.setenv("HF_LEROBOT_HOME", str(home))
+    assert main(["info", "--dataset.repo_id=someone/latchbox", "--json=true"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
+    assert main(["validate", f"--dataset.root={tmp_path / 'missing'}"]) == 2
+    assert "--dataset.root=" in capsys.readouterr().err
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["plot", "--help"])
+    assert exit_info.value.code == 0
+    help_text = capsys.readouterr().out
+    assert "--episode_index int" in help_text and "PNG path (default: episode_<N>_wrench.png)" in help_text
+
+
+def test_defaults_match_the_old_cli():
+    from dataset_tools import cli
+    from lerobot_torl.config_errors import parse_subcommand_or_exit
+
+    configs = {name: config for name, (config, _) in cli.COMMANDS.items()}
+
+    def parse(*argv):
+        return parse_subcommand_or_exit(configs, list(argv), "torl-dataset")[1]
+
+    cfg = parse("validate", "--dataset.root=d")
+    assert (cfg.fps, cfg.max_per_check, cfg.json) == (None, 10, False)
+    cfg = parse("from-state", "--dataset.root=d", "--output_dir=o")
+    assert cfg.stage_labels == list(schema.DEFAULT_STAGE_LABELS) and not cfg.overwrite
+    cfg = parse("from-state", "--dataset.root=d", "--output_dir=o", "--stage_labels=[base,cup_insert]")
+    assert cfg.stage_labels == ["base", "cup_insert"]
+    cfg = parse("label-stages", "--dataset.root=d", "--ranges=r.csv")
+    assert (cfg.output_dir, cfg.stage_labels, cfg.default, cfg.overwrite) == (None, None, "base", False)
+    cfg = parse("plot", "--dataset.root=d")
+    assert (cfg.episode_index, cfg.frame, cfg.output_path) == (0, None, None)
+    cfg = parse("viz", "--dataset.root=d")
+    assert (cfg.episode_index, cfg.output_path) == (0, None)
+    cfg = parse("push", "--dataset.root=d", "--dataset.repo_id=a/b")
+    assert (cfg.dry_run, cfg.dataset.private, cfg.push_videos) == (False, None, True)

@@ -61,7 +61,7 @@ def transposed_taxels(n: int) -> pa.Array:
 
 
 def problems(capsys, root: Path) -> list[dict]:
-    rc = main(["validate", str(root), "--json"])
+    rc = main(["validate", f"--dataset.root={root}", "--json=true"])
     report = json.loads(capsys.readouterr().out)
     assert rc == 1, "a malformed dataset must not validate"
     return report["problems"]
@@ -154,7 +154,7 @@ def test_from_state_rejects_ragged_state_rows_naming_the_file(tmp_path, capsys):
     src = write_stock_recording(tmp_path / "stock", episodes=1, length=6)
     rows = [np.zeros(18 if i % 2 == 0 else 20, np.float32).tolist() for i in range(6)]  # 19 on average
     replace_column(src, schema.STATE, pa.array(rows, type=pa.list_(pa.float32())))
-    assert main(["from-state", str(src), "--out", str(tmp_path / "out")]) == 1
+    assert main(["from-state", f"--dataset.root={src}", f"--output_dir={tmp_path / 'out'}"]) == 1
     err = capsys.readouterr().err
     assert str(data_file(src)) in err and "column observation.state" in err and "expected shape (19,)" in err
     assert not (tmp_path / "out").exists() and not list(tmp_path.glob(".out.*"))

@@ -18,7 +18,7 @@ from tests.helpers.torl_testing import tree_digest
 
 
 def run_validate(capsys, path: Path, *extra: str) -> tuple[int, dict]:
-    rc = main(["validate", str(path), "--json", *extra])
+    rc = main(["validate", f"--dataset.root={path}", "--json=true", *extra])
     return rc, json.loads(capsys.readouterr().out)
 
 
@@ -199,7 +199,7 @@ def test_clean_dataset_validates_with_exit_0(capsys, synthetic_dataset):
 
 def test_human_readable_output_names_episode_frame_and_column(capsys, dataset_copy):
     edit_column(dataset_copy, schema.WRENCH, _nan)
-    assert main(["validate", str(dataset_copy)]) == 1
+    assert main(["validate", f"--dataset.root={dataset_copy}"]) == 1
     out = capsys.readouterr().out
     assert "[non_finite] episode 0 frame 3 column observation.wrench: NaN or Inf value" in out
 
@@ -231,7 +231,7 @@ def test_dataset_written_with_wrong_features_is_reported(capsys, tmp_path, case,
 
 
 def test_fps_expectation_is_checked(capsys, synthetic_dataset):
-    rc, report = run_validate(capsys, synthetic_dataset, "--fps", "30")
+    rc, report = run_validate(capsys, synthetic_dataset, "--fps=30")
     assert rc == 1 and [p["check"] for p in report["problems"]] == ["fps"]
 
 
@@ -247,7 +247,7 @@ def test_not_a_dataset_exits_2_with_the_reason(capsys, tmp_path, synthetic_datas
             info.write_text("{not json")
         else:
             info.write_text(info.read_text().replace('"v3.0"', '"v2.1"'))
-    rc = main(["validate", str(path)])
+    rc = main(["validate", f"--dataset.root={path}"])
     err = capsys.readouterr().err
     assert rc == 2
     assert {

@@ -1,6 +1,6 @@
-"""The README's main job on its --quick preset: the whole pipeline from the shipped references (record, token
-encoder, stage estimator, online refinement, deployable policy, protocol, report) through the real CLIs; and
-what --from-scratch adds (the shipped recipe's training runs) without running them."""
+"""The README's main job on its quick preset (--quick=true): the whole pipeline from the shipped references
+(record, token encoder, stage estimator, online refinement, deployable policy, protocol, report) through the real
+CLIs; and what --from_scratch=true adds (the shipped recipe's training runs) without running them."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def test_quick_demo_runs_every_stage_and_writes_a_report_with_tables(tmp_path):
     out = tmp_path / "demo_output"
     env = {**os.environ, "HF_LEROBOT_HOME": str(tmp_path / "home"), "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
     result = subprocess.run(
-        [sys.executable, "-m", "lerobot_torl.demo", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "lerobot_torl.demo", "--quick=true", f"--output_dir={out}"],
         capture_output=True,
         text=True,
         env=env,
@@ -70,7 +70,7 @@ def test_from_scratch_trains_every_reference_with_the_shipped_recipe_and_runs_th
     for c in trains:
         assert f"--steps={preset.recipe_steps}" in c and "--policy.type=torl_reference" in c
     record = next(s for s in stages if s.name == "record scripted demonstrations")
-    assert all(f"--episodes {preset.recipe_episodes}" in " ".join(c) for c in record.commands)
+    assert all(f"--dataset.num_episodes={preset.recipe_episodes}" in " ".join(c) for c in record.commands)
     shipped_here = [c for c in commands if "ship_model.py" in c]
     assert any("latch_torl" in c and "contact_n_action_steps=5" in c for c in shipped_here)
     assert not any("latch_none" in c and "contact_n_action_steps" in c for c in shipped_here)  # touch-blind
@@ -86,6 +86,26 @@ def test_from_scratch_refuses_a_preset_too_short_to_train_a_reference(capsys):
     from lerobot_torl.demo import main
 
     with pytest.raises(SystemExit) as exit_info:
-        main(["--quick", "--from-scratch", "--out", "unused"])
+        main(["--quick=true", "--from_scratch=true", "--output_dir=unused"])
     assert exit_info.value.code == 2
-    assert "--from-scratch trains references for the preset's 6 steps" in capsys.readouterr().err
+    assert "--from_scratch=true trains references for the preset's 6 steps" in capsys.readouterr().err
+
+
+def test_demo_flags_are_draccus_and_the_report_stage_reuses_them(tmp_path, capsys):
+    from lerobot_torl.demo import main
+
+    stages = build_pipeline(PRESETS["default"], tmp_path, from_scratch=True).stages
+    report = next(s for s in stages if s.name == "report").commands[0]
+    assert report[-4:] == ["report", f"--output_dir={tmp_path}", "--preset=default", "--from_scratch=true"]
+    dataset = " ".join(
+        next(s for s in stages if s.name == "merge, validate and plot the dataset").commands[-1]
+    )
+    assert "plot --dataset.root=" in dataset and "--episode_index=60 --output_path=" in dataset
+    for argv, message in (
+        (["--out", "x"], "unrecognized arguments: --out x"),
+        (["--preset=fast"], "--preset='fast' is not one of ['default', 'quick']"),
+        (["bogus"], "unknown command 'bogus'"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 2 and message in capsys.readouterr().err

@@ -144,21 +144,17 @@ def test_torl_sim_record_writes_a_valid_dataset(tmp_path):
     cmd = [
         str(BIN / "torl-sim"),
         "record",
-        "--task",
-        "latch",
-        "--episodes",
-        "2",
-        "--out",
-        str(out),
-        "--image-size",
-        "48",
-        "64",
-        "--taxels",
+        "--env.task=latch",
+        "--dataset.num_episodes=2",
+        f"--dataset.root={out}",
+        "--env.observation_height=48",
+        "--env.observation_width=64",
+        "--taxels=true",
     ]
     result = subprocess.run(cmd, env=_hermetic_env(tmp_path), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     validate = subprocess.run(
-        [str(BIN / "torl-dataset"), "validate", str(out)],
+        [str(BIN / "torl-dataset"), "validate", f"--dataset.root={out}"],
         env=_hermetic_env(tmp_path),
         capture_output=True,
         text=True,
@@ -166,7 +162,7 @@ def test_torl_sim_record_writes_a_valid_dataset(tmp_path):
     )
     assert validate.returncode == 0, validate.stdout[-3000:] + validate.stderr[-2000:]
     info = subprocess.run(
-        [str(BIN / "torl-dataset"), "info", str(out)],
+        [str(BIN / "torl-dataset"), "info", f"--dataset.root={out}"],
         env=_hermetic_env(tmp_path),
         capture_output=True,
         text=True,
@@ -191,16 +187,77 @@ def test_torl_sim_record_writes_a_valid_dataset(tmp_path):
 
 
 def test_torl_sim_rejects_bad_arguments(tmp_path):
-    result = subprocess.run(
-        [str(BIN / "torl-sim"), "record", "--task", "latch", "--episodes", "0", "--out", str(tmp_path / "x")],
-        capture_output=True,
-        text=True,
+    def torl_sim(*args):
+        return subprocess.run([str(BIN / "torl-sim"), *args], capture_output=True, text=True)
+
+    out = f"--dataset.root={tmp_path / 'x'}"
+    result = torl_sim("record", "--env.task=latch", "--dataset.num_episodes=0", out)
+    assert (
+        result.returncode == 2 and "error: --dataset.num_episodes must be in [1, inf], got 0" in result.stderr
     )
-    assert result.returncode == 2 and "--episodes" in result.stderr
-    result = subprocess.run(
-        [str(BIN / "torl-sim"), "record", "--task", "cups", "--episodes", "1", "--out", str(tmp_path / "x")],
-        capture_output=True,
-        text=True,
+    result = torl_sim("record", "--env.task=cups", "--dataset.num_episodes=1", out)
+    assert result.returncode == 2 and "error: --env.task='cups' is not one of" in result.stderr
+    result = torl_sim(
+        "record", "--env.task=latch", "--dataset.num_episodes=1", out, "--env.observation_width=8"
     )
-    assert result.returncode == 2 and "--task" in result.stderr
+    assert result.returncode == 2 and "error: --env.observation_width must be in [16, inf]" in result.stderr
+    result = torl_sim(
+        "record", "--env.task=latch", "--dataset.num_episodes=1", out, "--dataset.push_to_hub=true"
+    )
+    assert result.returncode == 2 and "--dataset.push_to_hub=true needs --dataset.repo_id" in result.stderr
+    result = torl_sim("record", "--dataset.num_episodes=1", out)
+    assert result.returncode == 2 and "error: --env.task is required" in result.stderr
+    result = torl_sim(
+        "record", "--task", "latch", "--episodes", "1", "--out", str(tmp_path / "x")
+    )  # old spelling
+    assert result.returncode == 2 and "unrecognized arguments" in result.stderr
+    result = torl_sim("expert", "--env.task=egg", "--eval.n_episodes=0")
+    assert result.returncode == 2 and "error: --eval.n_episodes must be in [1, inf], got 0" in result.stderr
+    result = torl_sim("render", "--env.task=latch")
+    assert result.returncode == 2 and "error: --output_dir is required" in result.stderr
+    result = torl_sim("bogus")
+    assert result.returncode == 2 and "usage: torl-sim {record,render,expert}" in result.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_torl_sim_help_lists_each_commands_flags():
+    result = subprocess.run([str(BIN / "torl-sim"), "record", "--help"], capture_output=True, text=True)
+    assert result.returncode == 0
+    for flag in (
+        "--env.task",
+        "--env.observation_height",
+        "--env.randomize",
+        "--env.sensor_realism",
+        "--dataset.root",
+        "--dataset.repo_id",
+        "--dataset.num_episodes",
+        "--dataset.video",
+        "--dataset.push_to_hub",
+        "--max_attempts",
+        "--keep_failures",
+    ):
+        assert flag in result.stdout, flag
+    result = subprocess.run([str(BIN / "torl-sim"), "--help"], capture_output=True, text=True)
+    assert result.returncode == 0 and "torl-sim expert --env.task=egg --eval.n_episodes=10" in result.stdout
+
+
+def test_torl_sim_defaults_match_the_old_cli():
+    from lerobot_torl.config_errors import parse_subcommand_or_exit
+    from lerobot_torl.envs import cli as sim_cli
+
+    command, cfg = parse_subcommand_or_exit(
+        sim_cli.COMMANDS,
+        ["record", "--env.task=egg", "--dataset.num_episodes=4", "--dataset.root=x"],
+        "torl-sim",
+    )
+    assert command == "record" and isinstance(cfg, sim_cli.RecordConfig)
+    assert (cfg.env.observation_height, cfg.env.observation_width) == (96, 128)
+    assert cfg.max_attempts == 2 * 4 + 5 and cfg.repo_id == "local/latchbox_egg" and cfg.seed == 0
+    assert cfg.env.randomize and cfg.env.sensor_realism and cfg.dataset.video and not cfg.dataset.push_to_hub
+    assert not (cfg.taxels or cfg.clean_expert or cfg.keep_failures or cfg.overwrite)
+    _, cfg = parse_subcommand_or_exit(
+        sim_cli.COMMANDS, ["render", "--env.task=latch", "--output_dir=o"], "torl-sim"
+    )
+    assert (cfg.env.observation_height, cfg.env.observation_width, cfg.step, cfg.seed) == (240, 320, 60, 0)
+    _, cfg = parse_subcommand_or_exit(sim_cli.COMMANDS, ["expert", "--env.task=egg"], "torl-sim")
+    assert (cfg.eval.n_episodes, cfg.seed, cfg.clean_expert) == (10, 0, False)

@@ -117,3 +117,39 @@ def test_local_looking_paths_are_checked_before_they_are_read_as_hub_repo_ids(tm
     for local in ("outputs/missing", "./ref", "/nonexistent/ref", "~/nonexistent_ref_dir", "a/b/c"):
         with pytest.raises(ConfigError, match=r"--x=.*no such directory"):
             check_dir_or_repo("--x", local)
+
+
+def test_parse_subcommand_or_exit_builds_each_commands_own_config(capsys):
+    from dataclasses import dataclass
+
+    from lerobot_torl.config_errors import check_range, parse_subcommand_or_exit
+
+    @dataclass
+    class A:
+        n: int = 1
+
+        def __post_init__(self):
+            check_range("--n", self.n, low=1)
+
+    @dataclass
+    class B:
+        name: str = "b"
+
+    configs = {"a": A, "b": B}
+    assert parse_subcommand_or_exit(configs, ["a", "--n=3"], prog="tool") == ("a", A(n=3))
+    assert parse_subcommand_or_exit(configs, ["b"], prog="tool") == ("b", B())
+    for args, code, stream, text in (
+        (["--help"], 0, "out", "usage: tool {a,b} [--flag=value ...]"),
+        ([], 2, "err", "tool: error: usage: tool {a,b}"),
+        (["c"], 2, "err", "tool: error: usage: tool {a,b}"),
+        (["a", "--n=0"], 2, "err", "tool a: error: --n must be in [1, inf], got 0"),
+        (["b", "--n=2"], 2, "err", "unrecognized arguments: --n=2"),
+    ):
+        with pytest.raises(SystemExit) as excinfo:
+            parse_subcommand_or_exit(configs, args, prog="tool", description="about the tool")
+        captured = capsys.readouterr()
+        assert excinfo.value.code == code, args
+        assert text in getattr(captured, stream), (args, captured)
+    with pytest.raises(SystemExit):
+        parse_subcommand_or_exit(configs, ["-h"], prog="tool", description="about the tool")
+    assert "about the tool" in capsys.readouterr().out

@@ -177,3 +177,15 @@ def test_torl_online_on_the_twin_asks_how_to_route_before_writing(tmp_path, caps
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err, err
     assert not (tmp_path / "run").exists()
+
+
+def test_torl_online_twin_task_must_hold_the_stage(tmp_path, capsys):
+    # --env.task defaults to coffee_cup, as in lerobot-eval; --stage=latch_lock (the default) needs latch or full_task.
+    with pytest.raises(SystemExit) as excinfo:
+        online_cli.main(
+            ["--env.type=torl_latchbox", "--env.routing=ground_truth", f"--output_dir={tmp_path / 'run'}"]
+        )
+    assert excinfo.value.code == 2
+    err = capsys.readouterr().err
+    assert "--env.task=coffee_cup has no latch_lock stage" in err and "--env.task=latch or full_task" in err
+    assert not (tmp_path / "run").exists()

@@ -123,18 +123,22 @@ def test_latchbox_env_config_with_a_torl_reference(small_reference):
     policy_dir, tok_dir, width = small_reference
     with pytest.raises(ValueError, match="z_vla_dim=7"):
         LatchboxEnvConfig(
+            task="latch",
             reference_path=str(policy_dir),
             token_encoder_path=str(tok_dir),
             z_vla_dim=7,
             routing="ground_truth",
         ).build("latch_lock")
     with pytest.raises(ValueError, match="token_encoder_path"):
-        LatchboxEnvConfig(reference_path=str(policy_dir), routing="ground_truth").build("latch_lock")
+        LatchboxEnvConfig(task="latch", reference_path=str(policy_dir), routing="ground_truth").build(
+            "latch_lock"
+        )
     env, reference, dims = LatchboxEnvConfig(
+        task="latch",
         reference_path=str(policy_dir),
         token_encoder_path=str(tok_dir),
-        image_height=16,
-        image_width=20,
+        observation_height=16,
+        observation_width=20,
         routing="ground_truth",
     ).build("latch_lock")
     assert dims.z_vla == width

@@ -1,4 +1,4 @@
-"""``torl-online --robot.type=piper_pika --teleop.type=piper_pika_teleop`` end to end: the real entry point
+"""``torl-online --env.type=real_robot --env.robot.type=piper_pika --env.teleop.type=piper_pika_teleop`` end to end: the real entry point
 (in-process ``online_cli.main``, so the in-process fakes are reachable) against the fake hardware of
 tests/robots — a fake Piper follower and leader on python-can virtual buses, a fake Pika gripper on a
 pseudo-terminal, fake LeRobot cameras, fake tactile pads — with a real (untrained) small
@@ -102,21 +102,22 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(
     )
     summary = online_cli.main(
         [
-            "--robot.type=piper_pika",
-            f"--robot.can_name={arm.channel}",
-            "--robot.can_interface=virtual",
-            f"--robot.gripper_port={pika.port}",
-            f"--robot.cameras={{{cams}}}",
-            "--robot.tactile={left: {type: fake, fz: 0.5, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}",
-            "--robot.feedback_timeout_s=0.5",
-            "--robot.rest_timeout_s=2",
-            "--teleop.type=piper_pika_teleop",
-            f"--teleop.leader_can_name={leader.channel}",
-            "--teleop.leader_can_interface=virtual",
-            "--teleop.takeover_input=none",
-            f"--reference_path={policy_dir}",
-            f"--token_encoder_path={tok_dir}",
-            "--task=flip the latch",
+            "--env.type=real_robot",
+            "--env.robot.type=piper_pika",
+            f"--env.robot.can_name={arm.channel}",
+            "--env.robot.can_interface=virtual",
+            f"--env.robot.gripper_port={pika.port}",
+            f"--env.robot.cameras={{{cams}}}",
+            "--env.robot.tactile={left: {type: fake, fz: 0.5, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}",
+            "--env.robot.feedback_timeout_s=0.5",
+            "--env.robot.rest_timeout_s=2",
+            "--env.teleop.type=piper_pika_teleop",
+            f"--env.teleop.leader_can_name={leader.channel}",
+            "--env.teleop.leader_can_interface=virtual",
+            "--env.teleop.takeover_input=none",
+            f"--env.reference_path={policy_dir}",
+            f"--env.token_encoder_path={tok_dir}",
+            "--env.task=flip the latch",
             "--stage=latch_lock",
             "--refiner_config=configs/refiners/latch_lock_small_cpu.yaml",
             "--schedule.warmup_chunks=3",
@@ -195,22 +196,58 @@ def test_torl_online_needs_env_or_robot_and_teleop(tmp_path, capsys):
     # A bad flag combination is one "torl-online: error: ..." line on stderr and exit 2 (config_errors.parse_or_exit),
     # before the output directory exists.
     out = tmp_path / "run"
+    robot = ["--env.type=real_robot", "--env.robot.type=piper_pika"]
     for argv, message in (
-        ([], "--env.type"),
-        (["--env.type=toy_latch", "--robot.type=piper_pika", "--teleop.type=piper_pika_teleop"], "not both"),
-        (["--robot.type=piper_pika"], "--teleop.type"),
+        ([], "--env.type=real_robot"),
         (
-            ["--robot.type=piper_pika", "--teleop.type=piper_pika_teleop", "--wait_for_learner=true"],
-            "sim only",
+            ["--env.type=toy_latch", "--env.robot.type=piper_pika", "--env.teleop.type=piper_pika_teleop"],
+            "The fields `robot`, `teleop` are not valid for ToyLatchEnvConfig",
+        ),
+        (robot, "--env.teleop.type"),
+        (["--env.type=real_robot", "--env.teleop.type=piper_pika_teleop"], "--env.robot.type"),
+        ([*robot, "--env.teleop.type=piper_pika_teleop", "--wait_for_learner=true"], "sim only"),
+        (
+            [*robot, "--env.teleop.type=piper_pika_teleop", "--env.stage_window=gate"],
+            "--env.stage_window='gate'",
+        ),
+        (
+            [*robot, "--env.teleop.type=piper_pika_teleop", "--env.episode_time_s=0"],
+            "--env.episode_time_s must",
         ),
     ):
         with pytest.raises(SystemExit) as excinfo:
             online_cli.main([*argv, f"--output_dir={out}"])
         assert excinfo.value.code == 2, argv
         err = capsys.readouterr().err
-        assert err.startswith("torl-online: error: ") and message in err, (argv, err)
+        assert err.startswith("torl-online: error: ") and message in err and err.count("\n") == 1, (argv, err)
         assert "Traceback" not in err
         assert not out.exists()
+
+
+def test_robot_learner_process_opens_no_robot_and_scores_nothing_by_default(tmp_path):
+    # --mode=learner on --env.type=real_robot: only the context shapes (from the token encoder), no hardware.
+    from lerobot_torl.config_errors import parse_or_exit
+    from lerobot_torl.registry import register_all
+    from lerobot_torl.rl.online.cli import RealRobotEnvConfig, TorlOnlineConfig
+    from lerobot_torl.rl.online.robot import _HardwareFree
+
+    register_all()
+    (tmp_path / "ref").mkdir()
+    (tmp_path / "tok").mkdir()
+    (tmp_path / "tok" / "token_encoder.json").write_text(json.dumps({"d_vl": 24}))
+    flags = [
+        "--env.type=real_robot",
+        "--env.robot.type=piper_pika",
+        "--env.teleop.type=piper_pika_teleop",
+        f"--env.reference_path={tmp_path / 'ref'}",
+        f"--env.token_encoder_path={tmp_path / 'tok'}",
+    ]
+    cfg = parse_or_exit(TorlOnlineConfig, args=[*flags, "--mode=learner", "--seed=4"])
+    assert isinstance(cfg.env, RealRobotEnvConfig) and cfg.env.robot.type == "piper_pika"
+    assert cfg.eval_episodes == 0  # on a robot; 30 on a sim env
+    env, reference, dims = cfg.build()
+    assert isinstance(env, _HardwareFree) and reference is None and dims.z_vla == 24
+    assert parse_or_exit(TorlOnlineConfig, args=["--env.type=toy_latch"]).eval_episodes == 30
 
 
 def test_estimator_routed_reference_marks_the_window_from_the_gate():

@@ -149,9 +149,11 @@ def test_torl_online_on_the_twin_routes_by_the_estimator_and_gate(tmp_path):
     from lerobot_torl.rl.stage.routing import EstimatorRoutedReference
 
     with pytest.raises(ValueError, match="--env.estimator_path=.*--env.routing=ground_truth"):
-        LatchboxEnvConfig().build("latch_lock")  # neither: no silent ground-truth routing
+        LatchboxEnvConfig(task="latch").build("latch_lock")  # neither: no silent ground-truth routing
     estimator = saved_estimator(tmp_path / "estimator")
-    env, reference, dims = LatchboxEnvConfig(estimator_path=str(estimator), z_vla_dim=16).build("latch_lock")
+    env, reference, dims = LatchboxEnvConfig(task="latch", estimator_path=str(estimator), z_vla_dim=16).build(
+        "latch_lock"
+    )
     assert isinstance(reference, EstimatorRoutedReference) and env.routing == "estimator"
     # confident latch_lock from the first query (accepted at the second), unsure from the 7th on
     scripted_predictions(reference.router, [("latch_lock", 0.95)] * 6 + [("latch_lock", 0.3)] * 100)
@@ -178,3 +180,28 @@ def test_torl_online_on_the_twin_routes_by_the_estimator_and_gate(tmp_path):
     runner.evaluate(1, use_actor=True)
     assert routed and not any(routed)
     env.close()
+
+
+def test_online_twin_takes_lerobot_evals_twin_fields_and_honours_them():
+    """--env.type=torl_latchbox means the same twin settings in torl-online and lerobot-eval: one set of fields
+    (envs.twin_config.LatchBoxTwinFields), same names and defaults, and the online twin builds with them."""
+    import dataclasses
+
+    import pytest
+
+    from lerobot_torl.envs.configuration_latchbox import TorlLatchBoxEnv
+    from lerobot_torl.envs.twin_config import LatchBoxTwinFields
+    from lerobot_torl.rl.online.cli import LatchboxEnvConfig
+
+    shared = {f.name: f.default for f in dataclasses.fields(LatchBoxTwinFields)}
+    for cls in (LatchboxEnvConfig, TorlLatchBoxEnv):
+        assert {f.name: f.default for f in dataclasses.fields(cls) if f.name in shared} == shared, cls
+    assert "image_height" not in {f.name for f in dataclasses.fields(LatchboxEnvConfig)}
+    env, _, _ = LatchboxEnvConfig(
+        task="latch", routing="ground_truth", episode_length=12, randomize=False, sensor_realism=False
+    ).build("latch_lock", seed=5)
+    assert env.max_steps == 12 and env._seed == 5
+    assert not env.env.task_logic.randomization.enabled and not env.env.physics.stream.realism.enabled
+    env.close()
+    with pytest.raises(ValueError, match="--env.task=coffee_cup has no latch_lock stage"):
+        LatchboxEnvConfig(routing="ground_truth").build("latch_lock")  # lerobot-eval's default task

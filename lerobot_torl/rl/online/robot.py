@@ -1,12 +1,12 @@
-"""``torl-online --robot.type=piper_pika --teleop.type=piper_pika_teleop``: the real rig as the online loop's
-``ChunkEnv`` + ``ReferenceSide``.
+"""``torl-online --env.type=real_robot --env.robot.type=piper_pika --env.teleop.type=piper_pika_teleop``: the real
+rig as the online loop's ``ChunkEnv`` + ``ReferenceSide`` (``build_robot``, called by ``RealRobotEnvConfig.build``).
 
 * ``PiperPikaChunkEnv`` (``lerobot_torl.rl.online.robot_env``, torch-free) runs each chunk at 20 Hz, keeps the
   0.2 s-spaced wrench history, takes interventions from the teleop's takeover toggle and the episode's
   verdict from the operator's keys.
 * ``TorlReferenceSide`` (the sim's adapter, unchanged) queries the trained ``torl_reference`` on the packed
   observation (state, wrench, history, camera frames resized to the reference's input size).
-* ``EstimatorRoutedReference`` (with ``--estimator_path``) runs the stage estimator + route gate on every
+* ``EstimatorRoutedReference`` (with ``--env.estimator_path``) runs the stage estimator + route gate on every
   query and marks the observation in or out of the stage's window.
 """
 
@@ -41,21 +41,23 @@ def reference_image_shapes(policy) -> dict[str, tuple[int, int]]:
     return shapes
 
 
-def build_robot(cfg, stage: str, *, connect: bool = True):
-    """(ChunkEnv, ReferenceSide, ContextDims) for ``--robot.type`` + ``--teleop.type`` (``TorlOnlineConfig``)."""
+def build_robot(cfg, stage: str, *, device: str = "cpu", connect: bool = True):
+    """(ChunkEnv, ReferenceSide, ContextDims) for ``--env.type=real_robot`` (``cfg``: its ``RealRobotEnvConfig``,
+    with ``--env.robot.type`` + ``--env.teleop.type``); the reference runs on ``device`` (torl-online's
+    ``--device``). ``connect=False`` (the learner process of the two-process mode) opens no robot."""
     from lerobot_torl.rl.reference import TorlReferenceSide, token_encoder_width
 
     if cfg.reference_path is None:
         raise ValueError(
-            "on a robot torl-online needs the trained reference: --reference_path=<torl_reference checkpoint> "
-            "--token_encoder_path=<dir> (there is no scripted stand-in reference outside the sim)"
+            "on a robot torl-online needs the trained reference: --env.reference_path=<torl_reference checkpoint> "
+            "--env.token_encoder_path=<dir> (there is no scripted stand-in reference outside the sim)"
         )
-    dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path))
+    dims = ContextDims(z_vla=token_encoder_width(cfg.token_encoder_path, flag_prefix="--env."))
     if not connect:
         return _HardwareFree(), None, dims
     if not cfg.task:
         raise ValueError(
-            'on a robot torl-online needs --task="<language instruction>", the one the reference was trained '
+            'on a robot torl-online needs --env.task="<language instruction>", the one the reference was trained '
             "with (torl-record's --dataset.single_task)"
         )
     from lerobot.robots import make_robot_from_config
@@ -68,24 +70,22 @@ def build_robot(cfg, stage: str, *, connect: bool = True):
     window = cfg.stage_window or ("estimator" if cfg.estimator_path else "episode")
     if window == "estimator":
         if not cfg.estimator_path:
-            raise ValueError("--stage_window=estimator needs --estimator_path=<torl-stage output>")
-        router = make_stage_router(cfg.estimator_path, stage, dims.z_vla)
+            raise ValueError("--env.stage_window=estimator needs --env.estimator_path=<torl-stage output>")
+        router = make_stage_router(cfg.estimator_path, stage, dims.z_vla, "--env.estimator_path")
         labels = router.model.cfg.stage_labels
-    reference = TorlReferenceSide(
-        cfg.reference_path, dims, cfg.task, cfg.token_encoder_path, device=cfg.device
-    )
+    reference = TorlReferenceSide(cfg.reference_path, dims, cfg.task, cfg.token_encoder_path, device=device)
     shapes = reference_image_shapes(reference.policy)
     robot = make_robot_from_config(cfg.robot)
     teleop = make_teleoperator_from_config(cfg.teleop)
     if not hasattr(robot, "driver") or not hasattr(teleop, "get_teleop_events"):
         raise ValueError(
-            f"torl-online needs --robot.type=piper_pika (got {cfg.robot.type}) and a HIL teleoperator with "
-            f"get_teleop_events, e.g. --teleop.type=piper_pika_teleop (got {cfg.teleop.type})"
+            f"torl-online needs --env.robot.type=piper_pika (got {cfg.robot.type}) and a HIL teleoperator with "
+            f"get_teleop_events, e.g. --env.teleop.type=piper_pika_teleop (got {cfg.teleop.type})"
         )
     missing = [cam for cam in shapes if cam not in robot.config.cameras]
     if missing:
         raise ValueError(
-            f"the reference was trained with cameras {sorted(shapes)}; --robot.cameras lacks {missing}"
+            f"the reference was trained with cameras {sorted(shapes)}; --env.robot.cameras lacks {missing}"
         )
     env = PiperPikaChunkEnv(
         robot,

@@ -47,6 +47,9 @@ class LatchboxChunkEnv:
         supervisor_config=None,
         image_size: tuple[int, int] = (96, 128),
         routing: str = "ground_truth",
+        sensor_realism: bool = True,
+        randomize: bool = True,
+        episode_length: int | None = None,
     ):
         from lerobot_torl.envs.latchbox_env import EPISODE_STEPS, LatchBoxEnv
         from lerobot_torl.envs.supervisor import ScriptedSupervisor, SupervisorConfig
@@ -58,10 +61,15 @@ class LatchboxChunkEnv:
         self.dims = dims
         self.routing = routing
         self.env = LatchBoxEnv(
-            task=task, obs_type=obs_type, include_environment_state=True, image_size=image_size
+            task=task,
+            obs_type=obs_type,
+            include_environment_state=True,
+            image_size=image_size,
+            sensor_realism=sensor_realism,
+            randomize=randomize,
         )
         self.supervisor = ScriptedSupervisor(task, supervisor_config or SupervisorConfig(), seed=seed)
-        self.max_steps = EPISODE_STEPS[task]
+        self.max_steps = episode_length or EPISODE_STEPS[task]
         self.history = WrenchHistory(dims)
         self._seed = seed
         # Training scenes drawn so far (resets without an explicit seed); OnlineRunner restores it on resume so
@@ -162,8 +170,9 @@ class ScriptedChunkReference:
         )
 
 
-def build_latchbox(cfg, stage: str):
-    """``--env.type=torl_latchbox`` (``cfg``: its LatchboxEnvConfig): (ChunkEnv, ReferenceSide, ContextDims)."""
+def build_latchbox(cfg, stage: str, seed: int = 0):
+    """``--env.type=torl_latchbox`` (``cfg``: its LatchboxEnvConfig; ``seed``: torl-online's ``--seed``):
+    (ChunkEnv, ReferenceSide, ContextDims)."""
     try:
         from lerobot_torl.envs.supervisor import SupervisorConfig
     except ImportError as exc:
@@ -177,13 +186,22 @@ def build_latchbox(cfg, stage: str):
     )  # a valid choice that agrees with estimator_path (LatchboxEnvConfig checks)
     if routing is None:
         raise ValueError(ROUTING_REQUIRED)
+    # the task's episodes never pass through the stage (TorlOnlineConfig checks too)
+    mismatch = cfg.stage_mismatch(stage)
+    if mismatch:
+        raise ValueError(mismatch)
     supervisor = SupervisorConfig()
+    scene = {
+        "sensor_realism": cfg.sensor_realism,
+        "randomize": cfg.randomize,
+        "episode_length": cfg.episode_length,
+    }
     if cfg.reference_path is None:
         dims = ContextDims(z_vla=cfg.z_vla_dim or 64)
         env = LatchboxChunkEnv(
-            cfg.task, stage, dims, seed=cfg.seed, supervisor_config=supervisor, routing=routing
+            cfg.task, stage, dims, seed=seed, supervisor_config=supervisor, routing=routing, **scene
         )
-        reference = ScriptedChunkReference(cfg.task, dims, seed=cfg.seed)
+        reference = ScriptedChunkReference(cfg.task, dims, seed=seed)
     else:
         dims = ContextDims(
             z_vla=token_encoder_width(cfg.token_encoder_path, cfg.z_vla_dim, flag_prefix="--env.")
@@ -192,11 +210,12 @@ def build_latchbox(cfg, stage: str):
             cfg.task,
             stage,
             dims,
-            seed=cfg.seed,
+            seed=seed,
             obs_type="pixels_agent_pos",
-            image_size=(cfg.image_height, cfg.image_width),
+            image_size=(cfg.observation_height, cfg.observation_width),
             supervisor_config=supervisor,
             routing=routing,
+            **scene,
         )
         reference = TorlReferenceSide(
             cfg.reference_path, dims, env.env.task_description, cfg.token_encoder_path, device=cfg.device

@@ -35,7 +35,7 @@ from lerobot_torl.config_errors import (
     check_range,
     parse_command_or_exit,
 )
-from lerobot_torl.rl.config import ContextDims, load_stage2_config
+from lerobot_torl.rl.config import ContextDims, load_estimator_config
 from lerobot_torl.rl.stage.samples import (
     samples_from_dataset,
     samples_from_features,
@@ -167,7 +167,7 @@ def run(command: str, cfg: TorlStageConfig) -> dict:
         return {"chunks": int(len(samples.stage))}
     if command == "train":
         torch.manual_seed(cfg.seed)
-        _, _, est_cfg = load_stage2_config()
+        est_cfg = load_estimator_config()
         samples, labels = _load(cfg, ContextDims(z_vla=cfg.z_vla_dim))
         z_dim = samples.z_vla.shape[1] if samples.z_vla is not None else cfg.z_vla_dim
         est = dataclasses.replace(
