@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from lerobot_torl.rl.config import LearnerConfig
+from lerobot_torl.rl.refiner import losses
 from lerobot_torl.rl.refiner.learner import Learner, load_actor
 from lerobot_torl.rl.refiner.networks import Actor, Critics, context_group_dims
 from lerobot_torl.rl.refiner.replay import ChunkRecord, ChunkReplay
@@ -91,11 +92,134 @@ def test_variants_switch_context_groups_and_critics(rng, learner_cfg, variant, h
     critics = Critics(cfg)
     assert ("q_ic" in critics.heads_names) == has_ic
     learner = Learner(cfg, learner_cfg)
-    replay = filled_replay(rng)
-    stats = {}
-    for _ in range(2):
-        stats.update(learner.step(replay.sample(16, rng)))
-    assert ("q_ic" in stats) == has_ic and ("ic_hinge" in stats) == has_ic
+    reward = 3.0
+    b = terminal_batch(learner, rng, reward)
+    with torch.no_grad():
+        before = learner.critics(b["groups"], b["a_data"])
+    stats = learner.critic_update(b)
+    with torch.no_grad():
+        after = learner.critics(b["groups"], b["a_data"])
+    # y = R on terminal chunks (y_ic too: neither boundary nor failure), far above the untrained Q ~ 0:
+    # one critic step moves every head the variant has toward it, on every row of the batch
+    assert set(after) == set(critics.heads_names)
+    for head in critics.heads_names:
+        assert ((after[head] - reward).abs() < (before[head] - reward).abs()).all(), head
+    # and the reported losses are the ones that step descended
+    y = b["reward"]
+    assert stats["q_task"] == pytest.approx(losses.q_task_loss(before["q_task"], y).item(), rel=1e-5)
+    if has_ic:
+        expected = losses.q_ic_loss(before["q_ic"], y, b["intervention_dominated"]).item()
+        assert stats["q_ic"] == pytest.approx(expected, rel=1e-5)
+
+
+def terminal_batch(learner: Learner, rng, reward: float) -> dict[str, torch.Tensor]:
+    """A prepared batch of random contexts whose chunks all end the episode with ``reward`` and are policy
+    chunks that are neither a boundary nor a failure: both TD targets are exactly y = R (no bootstrap)."""
+    b = learner.prepare_batch(filled_replay(rng).sample(16, rng))
+    n = b["reward"].shape[0]
+    no = torch.zeros(n, dtype=torch.bool)
+    b.update(
+        reward=torch.full((n,), reward),
+        done=torch.ones(n, dtype=torch.bool),
+        boundary=no,
+        failure=no,
+        intervention_dominated=no,
+    )
+    return b
+
+
+@pytest.mark.parametrize("reward", [3.0, -3.0])
+def test_a_critic_step_moves_q_toward_the_td_target_from_either_side(rng, learner_cfg, reward):
+    learner = Learner(small_refiner(), learner_cfg)
+    b = terminal_batch(learner, rng, reward)
+    with torch.no_grad():
+        before = learner.critics(b["groups"], b["a_data"])
+    learner.critic_update(b)
+    with torch.no_grad():
+        after = learner.critics(b["groups"], b["a_data"])
+    for head in ("q_task", "q_ic"):
+        moved = after[head] - before[head]
+        assert (torch.sign(moved) == np.sign(reward)).all(), head  # toward y, on both members of the pair
+        assert ((after[head] - reward).abs() < (before[head] - reward).abs()).all(), head
+
+
+def actor_chunk(learner: Learner, groups: dict[str, torch.Tensor]) -> torch.Tensor:
+    with torch.no_grad():
+        return learner.target_action(groups)  # eval mode: the chunk the actor acts with
+
+
+@pytest.mark.parametrize("variant", ["torl", "no_ic_critic"])
+def test_an_actor_step_raises_min_q_task_of_its_chunk(rng, variant):
+    """beta = lambda_ic = 0 leaves only -min_i Q_task(c, A_phi): one actor step must raise it, and must not
+    touch the critics it climbs."""
+    learner = Learner(small_refiner(variant), LearnerConfig(batch_size=16, beta=0.0, lambda_ic=0.0))
+    b = learner.prepare_batch(filled_replay(rng).sample(16, rng))
+
+    def min_q_task() -> torch.Tensor:
+        with torch.no_grad():
+            return learner.critics(b["groups"], actor_chunk(learner, b["groups"]))["q_task"].min(dim=0).values
+
+    critics_before = copy.deepcopy(learner.critics.state_dict())
+    q_before = min_q_task()
+    stats = learner.actor_update(b)
+    assert min_q_task().mean() > q_before.mean()
+    assert stats["actor_loss"] == pytest.approx(stats["q_task_term"])  # nothing but the Q term
+    assert all(torch.equal(critics_before[k], v) for k, v in learner.critics.state_dict().items())
+
+
+@pytest.mark.parametrize(
+    "variant, dominated, target",
+    [
+        ("torl", True, "a_data"),  # the human's chunk on intervention-dominated chunks
+        ("torl", False, "a_ref"),
+        ("rlt", True, "a_ref"),  # RLT: toward the reference whoever acted
+    ],
+)
+def test_an_actor_step_pulls_its_chunk_toward_a_bar(rng, variant, dominated, target):
+    """A heavy bc term (beta 1e3): A_data and A_ref sit 0.5 either side of the actor's current chunk, so one
+    step toward A_bar is one step away from the other."""
+    cfg = small_refiner(variant, reference_dropout=0.0)
+    learner = Learner(cfg, LearnerConfig(batch_size=16, beta=1e3, lambda_ic=0.0))
+    b = learner.prepare_batch(filled_replay(rng).sample(16, rng))
+    a_before = actor_chunk(learner, b["groups"])
+    b.update(
+        a_data=a_before + 0.5,
+        a_ref=a_before - 0.5,
+        intervention_dominated=torch.full_like(b["intervention_dominated"], dominated),
+    )
+    other = "a_ref" if target == "a_data" else "a_data"
+    learner.actor_update(b)
+    a_after = actor_chunk(learner, b["groups"])
+
+    def distance(a, name):  # squared, over the executed steps (written out: not losses.bc_term)
+        return (((a - b[name]) ** 2) * b["step_valid"][..., None]).sum()
+
+    assert distance(a_after, target) < distance(a_before, target)
+    assert distance(a_after, other) > distance(a_before, other)
+    # and not by luck of a few entries: most of the chunk moves A_bar's way (about half would by chance)
+    toward = torch.sign(b[target] - a_before)
+    assert ((a_after - a_before) * toward > 0).float().mean() > 2 / 3
+
+
+def test_an_actor_step_closes_the_ic_hinge(rng):
+    """A heavy hinge (lambda_ic 1e3, beta 0): where min_i Q_ic(c, A_phi) is below min_i Q_ic(c, A_ref), one
+    actor step shrinks the gap."""
+    learner = Learner(small_refiner(), LearnerConfig(batch_size=16, beta=0.0, lambda_ic=1e3))
+    b = learner.prepare_batch(filled_replay(rng).sample(16, rng))
+
+    def hinge() -> torch.Tensor:
+        with torch.no_grad():
+            actor_q = (
+                learner.critics(b["groups"], actor_chunk(learner, b["groups"]))["q_ic"].min(dim=0).values
+            )
+            ref_q = learner.critics(b["groups"], b["a_ref"])["q_ic"].min(dim=0).values
+        return torch.relu(ref_q - actor_q)  # written out: the test does not trust losses.ic_hinge
+
+    before = hinge()
+    assert (before > 0).any()  # the crafted batch has active contexts: the check below is not vacuous
+    stats = learner.actor_update(b)
+    assert stats["ic_hinge"] == pytest.approx(before.mean().item(), rel=1e-5)
+    assert hinge().mean() < before.mean()
 
 
 def test_rlt_reference_dropout_zeroes_a_ref_only_in_training(rng):

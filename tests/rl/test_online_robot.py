@@ -8,18 +8,13 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "robots"))
-
-import fake_camera  # noqa: E402,F401 - registers camera type fake_camera
-from robot_fakes import fake_rig  # noqa: E402
-
-from lerobot_torl.data.schema import WRENCH_NAMES  # noqa: E402
+from lerobot_torl.data.schema import WRENCH_NAMES
+from tests.robots import fake_camera  # noqa: F401 - registers camera type fake_camera
+from tests.robots.robot_fakes import fake_rig
 
 # Global count of teleop event polls -> key the scripted operator taps just before that poll.
 # The env polls once per reset-wait iteration and once per control step, so the plan is exact:

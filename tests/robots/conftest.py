@@ -3,16 +3,11 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-from fake_pika import FakePikaDevice  # noqa: E402
-from fake_piper import FakePiper  # noqa: E402
-from robot_fakes import new_channel  # noqa: E402
+from tests.robots.fake_pika import FakePikaDevice
+from tests.robots.fake_piper import FakePiper
+from tests.robots.robot_fakes import new_channel
 
 
 @pytest.fixture

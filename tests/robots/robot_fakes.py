@@ -17,8 +17,8 @@ def new_channel(tag: str = "arm") -> str:
 def fake_rig():
     """(follower, leader, gripper): a fake Piper follower and a leader (slightly off its pose) on their own
     virtual CAN channels and a fake Pika gripper on a pty, closed on exit."""
-    from fake_pika import FakePikaDevice
-    from fake_piper import FakePiper
+    from tests.robots.fake_pika import FakePikaDevice
+    from tests.robots.fake_piper import FakePiper
 
     devices = [FakePiper(new_channel(), initial_rad=(0.1, 0.5, -0.5, 0.0, 0.2, 0.0))]
     try:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from robot_fakes import fake_pads
 
 from lerobot_torl.data.schema import STATE_NAMES
+from tests.robots.robot_fakes import fake_pads
 
 
 def test_chunk_runs_policy_steps_then_human_takeover_then_success(fake_piper, fake_leader, fake_pika):

@@ -11,7 +11,6 @@ import time
 
 import numpy as np
 import pytest
-from robot_fakes import driver_settings, new_channel
 
 from lerobot_torl.config_errors import ConfigError
 from lerobot_torl.data.schema import STATE_NAMES, WRENCH_NAMES
@@ -25,6 +24,7 @@ from lerobot_torl.robots.piper_pika.pika_serial import (
 )
 from lerobot_torl.robots.tactile import StaleTactileError
 from tests.helpers.torl_testing import wait_until
+from tests.robots.robot_fakes import driver_settings, new_channel
 
 
 @pytest.fixture
@@ -200,9 +200,8 @@ def test_disconnect_does_not_disable_away_from_rest(fake_piper, fake_pika):
 
 
 def test_connection_errors_say_what_to_check(fake_piper, fake_pika, tmp_path):
-    from robot_fakes import fake_pads
-
     from lerobot_torl.robots.piper_pika.driver import PiperPikaSettings
+    from tests.robots.robot_fakes import fake_pads
 
     lonely = new_channel("nobody")
     settings = PiperPikaSettings(
@@ -229,9 +228,8 @@ def test_connection_errors_say_what_to_check(fake_piper, fake_pika, tmp_path):
 
 
 def test_settings_validation_names_the_field():
-    from robot_fakes import fake_pads
-
     from lerobot_torl.robots.piper_pika.driver import PiperPikaSettings
+    from tests.robots.robot_fakes import fake_pads
 
     with pytest.raises(ConfigError, match="tactile"):
         PiperPikaSettings(tactile={"left": fake_pads()["left"]})
@@ -242,11 +240,12 @@ def test_settings_validation_names_the_field():
 
 
 def test_lerobot_robot_class_with_fake_cameras(fake_piper, fake_pika):
-    import fake_camera  # noqa: F401 - registers type fake_camera
     from lerobot.robots import make_robot_from_config
-    from robot_fakes import fake_pads
 
     from lerobot_torl.robots.piper_pika.config_piper_pika import PiperPikaConfig
+    from tests.robots import fake_camera  # importing it registers type fake_camera
+    from tests.robots.fake_piper import FakePiper  # the fixture fake_piper shadows the module's name here
+    from tests.robots.robot_fakes import fake_pads
 
     config = PiperPikaConfig(
         can_name=fake_piper.channel,
@@ -275,7 +274,7 @@ def test_lerobot_robot_class_with_fake_cameras(fake_piper, fake_pika):
         tactile=fake_pads(),
         cameras={"global": fake_camera.FakeCameraConfig(width=8, height=8, fps=30, fail_on_connect=True)},
     )
-    arm = __import__("fake_piper").FakePiper(failing.can_name)
+    arm = FakePiper(failing.can_name)
     try:
         with pytest.raises(PiperPikaError, match="camera 'global'"):
             make_robot_from_config(failing).connect()

@@ -6,20 +6,20 @@ from __future__ import annotations
 
 import sys
 
-import fake_camera  # noqa: F401 - registers camera type fake_camera
 import numpy as np
 import pytest
-from fake_pika import FakePikaDevice
-from fake_piper import FakePiper
 
 from lerobot_torl.data import schema
+from tests.robots import fake_camera  # noqa: F401 - registers camera type fake_camera
+from tests.robots.fake_pika import FakePikaDevice
+from tests.robots.fake_piper import FakePiper
 
 PADS_FLAG = "--robot.tactile={left: {type: fake, fz: 3.0, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}"
 
 
 @pytest.fixture
 def rig():
-    from robot_fakes import fake_rig
+    from tests.robots.robot_fakes import fake_rig
 
     with fake_rig() as devices:
         yield devices
@@ -91,7 +91,8 @@ def test_stock_lerobot_record_with_piper_pika_then_from_state(rig, tmp_path, mon
 
     # lerobot-replay drives a (fresh) robot with the recorded actions
     from lerobot.scripts import lerobot_replay
-    from robot_fakes import new_channel
+
+    from tests.robots.robot_fakes import new_channel
 
     replay_arm = FakePiper(new_channel("replay"), initial_rad=(0.1, 0.5, -0.5, 0.0, 0.2, 0.0))
     try:
@@ -242,12 +243,12 @@ def test_torl_record_marks_control_source_stage_and_success_from_keys(rig, tmp_p
 @pytest.mark.parametrize("script", ["lerobot-record", "torl-record"])
 def test_console_scripts_in_a_separate_process(script, tmp_path):
     """The installed console scripts, in their own process (plugin discovery by dist name, CLI parsing),
-    with the fakes loaded into that process by the test-only plugin torl_fake_rig."""
+    with the fakes loaded into that process by the test-only plugin tests.robots.torl_fake_rig."""
     import os
     import subprocess
     from pathlib import Path
 
-    from robot_fakes import new_channel
+    from tests.robots.robot_fakes import new_channel
 
     pika = FakePikaDevice("gripper", motor_angle=0.3)
 
@@ -263,12 +264,12 @@ def test_console_scripts_in_a_separate_process(script, tmp_path):
         os.environ,
         TORL_FAKE_ARM=arm.channel,
         TORL_FAKE_LEADER=leader.channel,
-        PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]),
+        PYTHONPATH=os.pathsep.join([str(Path(__file__).parents[2]), os.environ.get("PYTHONPATH", "")]),
     )
     exe = Path(sys.executable).parent / script
     try:
         result = subprocess.run(
-            [str(exe), "--robot.discover_packages_path=torl_fake_rig", *flags, *extra],
+            [str(exe), "--robot.discover_packages_path=tests.robots.torl_fake_rig", *flags, *extra],
             env=env,
             capture_output=True,
             text=True,
@@ -307,9 +308,8 @@ def test_torl_record_discards_an_attempt_with_a_stale_pad(rig, tmp_path):
 def test_torl_record_refuses_taxel_pads_whose_grid_is_not_the_schemas_before_recording():
     from types import SimpleNamespace
 
-    from robot_fakes import fake_pads
-
     from lerobot_torl.robots.record import _schema_options
+    from tests.robots.robot_fakes import fake_pads
 
     cfg = SimpleNamespace(
         taxels=True,

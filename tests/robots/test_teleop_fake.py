@@ -137,7 +137,7 @@ def test_pika_sense_drives_gripper_and_its_button_takes_over(fake_leader, fake_s
 
 
 def test_silent_leader_is_reported():
-    from robot_fakes import new_channel
+    from tests.robots.robot_fakes import new_channel
 
     core = InterventionTeleopCore(
         InterventionSettings(
