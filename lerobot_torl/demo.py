@@ -114,7 +114,10 @@ METHOD_NAMES = {
     "none": "pi0.5 (fusion=none)",
     "torl": "TORL-VLA w/o RL (fusion=torl)",
     "refined": "TORL-VLA (latch refined)",
+    "shipped_refined": "TORL-VLA (shipped latch refiner)",
 }
+# The refined deployable torl policy shipped beside the references (torl-deploy --bundle=true; its model card)
+SHIPPED_REFINED = MODELS_ROOT / "latch_torl_refined"
 
 
 def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pipeline:
@@ -317,6 +320,11 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
         ("none", references["none"]),
         ("torl", references["torl"]),
         ("refined", {"latch": deployed}),
+        # shown beside this run's own refiner; it starts from the shipped reference, so not with --from_scratch
+        (
+            "shipped_refined",
+            {"latch": None if from_scratch or not SHIPPED_REFINED.is_dir() else SHIPPED_REFINED},
+        ),
     ):
         for task, path in paths.items():
             if path is not None:

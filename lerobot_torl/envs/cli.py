@@ -95,9 +95,16 @@ class RecordConfig:
     keep_failures: bool = False  # also keep episodes that did not succeed
     max_attempts: int | None = None  # episodes to try at most; None = 2 x --dataset.num_episodes + 5
     overwrite: bool = False  # replace --dataset.root if it exists
+    # rad: std of a random offset on each arm joint added to the *executed* target only, redrawn every
+    # execution_noise_steps steps; the recorded action stays the expert's, so the data shows how the expert's
+    # targets bring a perturbed arm back (DART-style corrective demonstrations; docs/reference.md). 0 = off.
+    execution_noise: float = 0.0
+    execution_noise_steps: int = 10
 
     def __post_init__(self) -> None:
         _check_task(self.env.task)
+        check_range("--execution_noise", self.execution_noise, low=0.0)
+        check_range("--execution_noise_steps", self.execution_noise_steps, low=1)
         if self.dataset.root is None:
             raise ConfigError("--dataset.root is required: the dataset directory to write")
         if self.dataset.num_episodes is None:
@@ -172,15 +179,17 @@ def _make_env(
     )
 
 
-def run_episode(env, expert, seed: int, on_step=None) -> dict:
-    """Roll the expert out once; ``on_step(obs, action, info_before, reward, done)`` sees every step."""
+def run_episode(env, expert, seed: int, on_step=None, execute=None) -> dict:
+    """Roll the expert out once; ``on_step(obs, action, info_before, reward, done)`` sees every step with the
+    expert's action; ``execute(step, action)``, when given, is what the env executes instead."""
     from lerobot_torl.envs.latchbox_env import EPISODE_STEPS
 
     obs, info = env.reset(seed=seed)
     expert.reset(seed)
-    for _ in range(EPISODE_STEPS[env.task_name]):
+    for step in range(EPISODE_STEPS[env.task_name]):
         action = expert.act(obs)
-        next_obs, reward, terminated, truncated, next_info = env.step(action)
+        executed = action if execute is None else execute(step, action)
+        next_obs, reward, terminated, truncated, next_info = env.step(executed)
         done = terminated or truncated
         if on_step is not None:
             on_step(obs, action, info, reward, done)
@@ -188,6 +197,21 @@ def run_episode(env, expert, seed: int, on_step=None) -> dict:
         if done:
             break
     return info
+
+
+def execution_noise(cfg: RecordConfig, seed: int):
+    """``execute(step, action)`` adding the held arm-joint offset of ``--execution_noise`` (None when off)."""
+    if cfg.execution_noise == 0.0:
+        return None
+    rng = np.random.default_rng([seed, 1])  # the episode's scene seed, a stream of its own
+    offset = np.zeros(7, dtype=np.float32)
+
+    def execute(step: int, action: np.ndarray) -> np.ndarray:
+        if step % cfg.execution_noise_steps == 0:
+            offset[:6] = rng.normal(0.0, cfg.execution_noise, 6)
+        return action + offset
+
+    return execute
 
 
 def run_record(cfg: RecordConfig) -> int:
@@ -228,7 +252,7 @@ def run_record(cfg: RecordConfig) -> int:
                 )
                 writer.add_frame(frame, task=env.task_description)
 
-            final = run_episode(env, expert, seed, on_step)
+            final = run_episode(env, expert, seed, on_step, execution_noise(cfg, seed))
             if final["is_success"] or cfg.keep_failures:
                 writer.save_episode()
                 saved += 1

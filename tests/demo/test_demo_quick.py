@@ -13,7 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_torl.demo import MODELS_ROOT, PRESETS, SUBTASKS, build_pipeline, shipped_reference
+from lerobot_torl.demo import (
+    MODELS_ROOT,
+    PRESETS,
+    SHIPPED_REFINED,
+    SUBTASKS,
+    build_pipeline,
+    shipped_reference,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -58,7 +65,11 @@ def test_quick_demo_runs_every_stage_and_writes_a_report_with_tables(tmp_path):
     shipped = sum(
         shipped_reference(task, fusion) is not None for task in SUBTASKS for fusion in ("torl", "none")
     )
+    shipped += SHIPPED_REFINED.is_dir()  # the shipped refined policy is scored beside this run's own
     assert len(runs) == shipped + 1 and "latch/TORL-VLA_latch_refined.json" in runs, runs
+    if SHIPPED_REFINED.is_dir():
+        assert "latch/TORL-VLA_shipped_latch_refiner.json" in runs, runs
+        assert re.search(r"\| TORL-VLA \(shipped latch refiner\) \| — \| \d+/1 \| — \|", report)
 
 
 def test_from_scratch_trains_every_reference_with_the_shipped_recipe_and_runs_the_rest_from_them(tmp_path):

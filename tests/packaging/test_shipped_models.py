@@ -1,4 +1,4 @@
-"""The trained references shipped under models/: LeRobot's pretrained_model layout, nothing machine-specific,
+"""The trained policies shipped under models/ (references, and the refined torl policy with its parts): LeRobot's pretrained_model layout, nothing machine-specific,
 and a plain `lerobot-eval --policy.path=models/...` (the model card's command) runs and scores them."""
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ def test_references_are_shipped():
 def test_shipped_model_has_the_layout_and_no_machine_paths(model):
     for name in LAYOUT:
         assert (model / name).is_file(), f"{model}/{name} missing"
-    total = sum(p.stat().st_size for p in model.iterdir())
+    total = sum(p.stat().st_size for p in model.rglob("*") if p.is_file())
     assert total < 25e6, f"{model} is {total / 1e6:.1f} MB"
-    for path in model.glob("*.json"):
+    for path in model.rglob("*.json"):
         text = path.read_text()
         for marker in ("/tmp/", "/work/", "/home/", "/root/"):
             assert marker not in text, f"{path} holds the machine path {marker!r}"
@@ -43,9 +43,18 @@ def test_shipped_model_has_the_layout_and_no_machine_paths(model):
     assert "lerobot-eval" in card and "held-out" in card
 
 
+def test_the_refined_policy_ships_with_its_parts_and_names_the_reference_beside_it():
+    config = json.loads((MODELS / "latch_torl_refined" / "config.json").read_text())
+    assert config["type"] == "torl" and config["reference_path"] == "../latch_torl"
+    for part in (config["token_encoder_path"], config["estimator_path"], *config["refiners"].values()):
+        assert not Path(part).is_absolute() and (MODELS / "latch_torl_refined" / part).is_dir(), part
+    assert set(config["refiners"]) == {"latch_lock"}
+
+
 @pytest.mark.slow
-def test_lerobot_eval_scores_a_shipped_reference(tmp_path):
-    model = MODELS / "latch_torl"
+@pytest.mark.parametrize("name", ["latch_torl", "latch_torl_refined"])
+def test_lerobot_eval_scores_a_shipped_policy(tmp_path, name):
+    model = MODELS / name
     out = tmp_path / "eval"
     env = dict(
         os.environ,
@@ -73,5 +82,7 @@ def test_lerobot_eval_scores_a_shipped_reference(tmp_path):
     info = json.loads((out / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2
     assert 0.0 <= info["overall"]["pc_success"] <= 100.0
-    # Scored as shipped: the execution settings of the model card live in its config.json.
-    assert config["n_action_steps"] == 50 and config["inference_noise_scale"] == 0.0
+    if (
+        config["type"] == "torl_reference"
+    ):  # scored as shipped: the card's execution settings are in config.json
+        assert config["n_action_steps"] == 50 and config["inference_noise_scale"] == 0.0

@@ -207,3 +207,60 @@ def test_the_policy_runs_every_part_on_the_requested_cuda_device(small_reference
     }
     action = policy.select_action(batch)
     assert action.shape == (1, 7) and action.device.type == "cuda" and int(policy.queries) == 1
+
+
+def test_a_bundled_policy_moves_with_its_parts(small_reference, tmp_path):
+    """torl-deploy --bundle=true: the parts are copied into the policy directory and config.json names them (and the
+    reference) relative to it, so the tree (e.g. models/) loads from wherever it is copied to."""
+    import shutil
+
+    from lerobot_torl.policies.torl.cli import main as deploy_main
+    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy
+    from lerobot_torl.rl.refiner.context import stack_queries
+    from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
+
+    policy_dir, tok_dir, width = small_reference
+    tree = tmp_path / "models"
+    shutil.copytree(policy_dir, tree / "reference")
+    refiner = refiner_checkpoint(tmp_path / "online_run" / "checkpoints" / "000100", width)
+    assert (
+        deploy_main(
+            [
+                f"--reference_path={tree / 'reference'}",
+                f"--token_encoder_path={tok_dir}",
+                f'--refiners={{"latch_lock": "{tmp_path / "online_run"}"}}',
+                "--fixed_route=latch_lock",
+                "--bundle=true",
+                f"--output_dir={tree / 'refined'}",
+            ]
+        )
+        == 0
+    )
+    saved = json.loads((tree / "refined" / "config.json").read_text())
+    assert saved["reference_path"] == "../reference"
+    assert saved["token_encoder_path"] == "parts/token_encoder"
+    assert saved["refiners"] == {"latch_lock": "parts/refiners/latch_lock"}
+    assert (tree / "refined" / "parts" / "refiners" / "latch_lock" / "learner_state.json").is_file()
+    assert not (tree / "refined" / "parts" / "refiners" / "latch_lock" / "optimizer.safetensors").exists()
+    assert (refiner / "optimizer.safetensors").is_file()  # copied, not moved
+    moved = tmp_path / "elsewhere" / "models"
+    shutil.move(tree, moved)
+    shutil.rmtree(tmp_path / "online_run")  # nothing outside the tree is read any more
+    policy = TorlPolicy.from_pretrained(moved / "refined")
+    assert policy.config.reference_path == "../reference"  # the loaded config still says what the file says
+    assert policy.reference is not None and "latch_lock" in policy.refiners
+    policy.reset()
+    queries = []
+    original = policy.reference.query_lerobot
+    policy.reference.query_lerobot = lambda raw, history: (
+        queries.append(original(raw, history)) or queries[-1]
+    )
+    action = policy.select_action(lerobot_batch(sim_like_observation(np.random.default_rng(0))))[0].numpy()
+    assert policy.route_counts == {"latch_lock": 1}
+    actor, normalizer, _ = load_actor(moved / "refined" / "parts" / "refiners" / "latch_lock")
+    expected = policy_chunk(
+        actor, normalizer, stack_queries([queries[0].validated(ContextDims(z_vla=width))])
+    )
+    np.testing.assert_allclose(
+        action, expected[0, 0].numpy(), rtol=1e-5, atol=1e-6
+    )  # the bundled refiner acts

@@ -8,11 +8,15 @@ Writes a LeRobot policy directory (``config.json``, ``model.safetensors``, proce
 the parts by absolute path; run it with ``lerobot-eval --policy.path=outputs/torl_policy`` or
 ``torl-eval protocol --policy.path=outputs/torl_policy``. A refiner may be given as a ``torl-online``
 output directory (its newest checkpoint is used) or as one checkpoint directory. Settings may also come
-from a YAML file (``--config_path=deploy.yaml``, draccus).
+from a YAML file (``--config_path=deploy.yaml``, draccus). ``--bundle=true`` writes a policy to ship: its parts
+copied into ``<output_dir>/parts/`` and every path relative to ``output_dir`` (docs/online.md, Deploying).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import os
+import shutil
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +59,11 @@ class TorlDeployConfig:
     task_description: str = ""
     # K executed steps per reference query
     chunk_steps: int = 10
+    # true: a self-contained policy to ship (models/, the Hub): the token encoder, estimator and refiner checkpoints
+    # are copied into <output_dir>/parts/ and every path is written relative to output_dir (the reference, which
+    # can be GBs, stays where it is, named relative to output_dir; refiners without their optimiser state); false:
+    # the parts are named by absolute path
+    bundle: bool = False
 
     def __post_init__(self) -> None:
         if not self.reference_path:
@@ -84,18 +93,36 @@ def run(cfg: TorlDeployConfig) -> Path:
     from lerobot_torl.policies.torl.configuration_torl import TorlConfig
     from lerobot_torl.policies.torl.modeling_torl import save_torl_policy
 
+    out = Path(cfg.output_dir).expanduser().resolve()
+    if out in Path(cfg.reference_path).parents or out == Path(cfg.reference_path):
+        raise ConfigError(
+            f"--reference_path={cfg.reference_path} is inside --output_dir={out}, which is replaced"
+        )
+    parts = {
+        "token_encoder_path": cfg.token_encoder_path,
+        "estimator_path": cfg.estimator_path,
+        **{f"refiners/{stage}": path for stage, path in cfg.refiners.items()},
+    }
+    bundled = {key: f"parts/{key.removesuffix('_path')}" for key, path in parts.items() if path}
     config = TorlConfig(
-        reference_path=cfg.reference_path,
-        token_encoder_path=cfg.token_encoder_path,
-        estimator_path=cfg.estimator_path,
-        refiners=dict(cfg.refiners),
+        reference_path=os.path.relpath(cfg.reference_path, out) if cfg.bundle else cfg.reference_path,
+        token_encoder_path=bundled.get("token_encoder_path") if cfg.bundle else cfg.token_encoder_path,
+        estimator_path=bundled.get("estimator_path") if cfg.bundle else cfg.estimator_path,
+        refiners={s: bundled[f"refiners/{s}"] for s in cfg.refiners} if cfg.bundle else dict(cfg.refiners),
         fixed_route=cfg.fixed_route,
         task_description=cfg.task_description,
         chunk_steps=cfg.chunk_steps,
     )
-    with staged_output(cfg.output_dir, overwrite=True) as staging:
-        save_torl_policy(staging, config)
-    out = Path(cfg.output_dir).resolve()
+    with staged_output(out, overwrite=True) as staging:
+        if cfg.bundle:
+            for key, target in bundled.items():
+                # a refiner's optimiser state is for resuming training, not for running the policy
+                shutil.copytree(
+                    parts[key], staging / target, ignore=shutil.ignore_patterns("optimizer.safetensors")
+                )
+        # built from where the parts are now (the staging copy), saved naming them as the final directory sees them
+        located = dataclasses.replace(config.with_parts_resolved(staging), reference_path=cfg.reference_path)
+        save_torl_policy(staging, config, located=located)
     print(
         f"wrote torl policy to {out} (refiners: {', '.join(cfg.refiners) or 'none'}; "
         f"routing: {'stage estimator' if config.estimator_path else f'fixed route {config.fixed_route}'})"

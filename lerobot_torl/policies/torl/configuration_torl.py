@@ -3,11 +3,15 @@
 The checkpoint *references* its parts by path (the frozen reference can be several GB): a
 ``torl_reference`` checkpoint, its token encoder, an optional stage estimator and one refiner checkpoint
 per refined stage. Without an estimator every chunk takes ``fixed_route`` (a refined stage or ``base``).
+A relative part path is relative to the policy directory, so a policy shipped with its parts beside it
+(``torl-deploy --relative_paths=true``, e.g. under ``models/``) loads from any clone or Hub download.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from lerobot.configs import PreTrainedConfig
 
@@ -41,3 +45,19 @@ class TorlConfig(InferenceOnlyConfig):
 
     def validate_features(self) -> None:
         pass
+
+    def with_parts_resolved(self, policy_dir: str | Path) -> "TorlConfig":
+        """A copy whose relative part paths are made absolute against ``policy_dir`` (absolute ones stay)."""
+
+        def resolve(path: str | None) -> str | None:
+            if not path or Path(path).is_absolute():
+                return path
+            return str((Path(policy_dir) / path).resolve())
+
+        return dataclasses.replace(
+            self,
+            reference_path=resolve(self.reference_path),
+            token_encoder_path=resolve(self.token_encoder_path),
+            estimator_path=resolve(self.estimator_path),
+            refiners={stage: resolve(path) for stage, path in self.refiners.items()},
+        )

@@ -42,19 +42,21 @@ class TorlPolicy(PreTrainedPolicy):
     config_class = TorlConfig
     name = "torl"
 
-    def __init__(self, config: TorlConfig, **kwargs) -> None:
+    def __init__(self, config: TorlConfig, policy_dir: str | Path | None = None, **kwargs) -> None:
+        """``policy_dir``: where relative part paths in ``config`` start (the policy's own directory)."""
         super().__init__(config)
-        self.config = config
+        self.config = config  # saved as given: relative part paths stay relative
+        parts = config.with_parts_resolved(policy_dir) if policy_dir is not None else config
         # The parts are referenced by path, not copied; this buffer is all the policy's own checkpoint holds.
         self.register_buffer("queries", torch.zeros((), dtype=torch.int64))
         device = config.device or "cpu"
-        self.refiners = {stage: load_actor(path, device=device) for stage, path in config.refiners.items()}
+        self.refiners = {stage: load_actor(path, device=device) for stage, path in parts.refiners.items()}
         widths = {cfg.dims.z_vla for _, _, cfg in self.refiners.values()}
         self.estimator = None
-        if config.estimator_path:
+        if parts.estimator_path:
             from lerobot_torl.rl.stage.estimator import load_estimator
 
-            self.estimator = load_estimator(config.estimator_path).to(device)
+            self.estimator = load_estimator(parts.estimator_path).to(device)
             if self.estimator.cfg.use_vla_token:
                 widths.add(self.estimator.cfg.dims.z_vla)
         if len(widths) > 1:
@@ -64,17 +66,39 @@ class TorlPolicy(PreTrainedPolicy):
         )
         self.reference = (
             TorlReferenceSide(
-                config.reference_path,
+                parts.reference_path,
                 self.dims,
                 config.task_description,
-                config.token_encoder_path,
+                parts.token_encoder_path,
                 device=device,
             )
-            if config.reference_path
+            if parts.reference_path
             else None
         )
         self.route_counts: dict[str, int] = {}
         self._rows: list[_Row] = []
+
+    @classmethod
+    def from_pretrained(
+        cls, pretrained_name_or_path: str | Path, *, config: TorlConfig | None = None, **kwargs
+    ):
+        """LeRobot's loader, with the config's relative part paths resolved against the policy directory (a Hub
+        repo is downloaded whole first: its parts live in it)."""
+        from lerobot.configs.policies import PreTrainedConfig
+
+        hub = {
+            key: kwargs[key]
+            for key in ("force_download", "proxies", "token", "cache_dir", "local_files_only", "revision")
+            if key in kwargs
+        }
+        policy_dir = Path(pretrained_name_or_path)
+        if not policy_dir.is_dir():
+            from huggingface_hub import snapshot_download
+
+            policy_dir = Path(snapshot_download(repo_id=str(pretrained_name_or_path), **hub))
+        if config is None:
+            config = PreTrainedConfig.from_pretrained(policy_dir, **hub)
+        return super().from_pretrained(policy_dir, config=config, policy_dir=policy_dir, **kwargs)
 
     def parts(self) -> list[torch.nn.Module]:
         """Every module the policy runs: the reference (+ token encoder), the estimator, each refiner."""
@@ -171,11 +195,16 @@ class TorlPolicy(PreTrainedPolicy):
         return torch.as_tensor(np.stack(actions), dtype=torch.float32, device=state.device)
 
 
-def save_torl_policy(directory: str | Path, config: TorlConfig) -> Path:
-    """Write a ``torl`` checkpoint (config referencing the parts, identity processors) for ``--policy.path``."""
+def save_torl_policy(directory: str | Path, config: TorlConfig, located: TorlConfig | None = None) -> Path:
+    """Write a ``torl`` checkpoint (``config``, referencing the parts, and identity processors) for ``--policy.path``.
+
+    ``located``: the same policy with its parts named where they are now, to build it from (torl-deploy writes into
+    a staging directory, and ``config``'s relative paths hold only from the final one); default ``config``."""
     from lerobot_torl.policies.inference_only import save_inference_only_policy
 
-    return save_inference_only_policy(TorlPolicy(config), directory)
+    policy = TorlPolicy(located or config, policy_dir=directory)
+    policy.config = config
+    return save_inference_only_policy(policy, directory)
 
 
 __all__ = ["TorlPolicy", "save_torl_policy"]
