@@ -9,6 +9,12 @@ Precision bf16 is ``LearnerConfig.bf16_matmul`` (bfloat16 autocast in the forwar
 Latencies use the first thread count. On a CPU shared with other jobs, run it with OMP_WAIT_POLICY=PASSIVE:
 OpenMP's default spin-wait makes 2 threads collapse (to < 1 update/s) whenever another job holds a core.
 Targets (issue 5): >= 50 updates/s (UTD 5 at 2 chunks/s with headroom); estimator + actor <= 3 ms/query.
+
+Each learner rate is also given as a fraction of what this machine's matrix units allow: the FLOPs of one update
+(forward and backward, counted by ``torch.utils.flop_counter``) are timed in the same run as a plain loop of
+float32 matmuls of the same total FLOPs, once in the nets' own layer shape (batch 256 x hidden 256) and once in a
+large square shape (1024^3, near the peak), at the same thread count. ``ceiling_updates_per_s`` is then the rate a
+learner made of nothing but those matmuls would reach.
 """
 
 from __future__ import annotations
@@ -36,6 +42,35 @@ from tests.helpers.synthetic_replay import synthetic_replay  # noqa: E402
 
 def _ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
+
+
+def update_flops(learner: Learner, batch: dict) -> int:
+    """Floating-point operations of one learner update (every matmul of forward and backward), averaged over
+    one actor period: the actor is updated every ``actor_update_every`` critic steps."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    period = learner.cfg.actor_update_every
+    with FlopCounterMode(display=False) as counter:
+        for _ in range(period):
+            learner.step(batch)
+    return int(counter.get_total_flops()) // period
+
+
+def matmul_ceiling(flops: int, m: int, k: int, n: int, repeats: int, device: str, sync) -> float:
+    """Median seconds of a plain fp32 matmul loop of ``flops`` total FLOPs in (m, k) @ (k, n) blocks."""
+    a, b = torch.randn(m, k, device=device), torch.randn(k, n, device=device)
+    calls = max(1, round(flops / (2 * m * k * n)))
+    for _ in range(3):
+        a @ b
+    runs = []
+    for _ in range(repeats):
+        sync()
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            a @ b
+        sync()
+        runs.append(time.perf_counter() - t0)
+    return statistics.median(runs)
 
 
 def main() -> None:
@@ -92,10 +127,17 @@ def main() -> None:
                         learner.step(b)
                     sync()
                     rates.append(len(batches) / (time.perf_counter() - t0))
-                updates[f"{variant}/{precision}/threads={n}"] = {
-                    "median": round(statistics.median(rates), 1),
-                    "runs": [round(r, 1) for r in rates],
-                }
+                flops = update_flops(learner, batches[0])
+                median = statistics.median(rates)
+                entry = {"median": round(median, 1), "runs": [round(r, 1) for r in rates], "flops": flops}
+                for shape, (m, k, nn) in {
+                    "layer_256": (256, 256, 256),
+                    "square_1024": (1024, 1024, 1024),
+                }.items():
+                    ceiling = 1.0 / matmul_ceiling(flops, m, k, nn, args.repeats, args.device, sync)
+                    entry[f"ceiling_updates_per_s/{shape}"] = round(ceiling, 1)
+                    entry[f"fraction_of_ceiling/{shape}"] = round(median / ceiling, 3)
+                updates[f"{variant}/{precision}/threads={n}"] = entry
     set_threads(args.threads[0])
     learner = next(iter(learners.values()))  # latency of the first variant's actor
     estimator = StageEstimator(EstimatorConfig(dims=dims)).to(args.device).eval()

@@ -323,7 +323,7 @@ COMMANDS = {
 
 def main(argv: list[str] | None = None) -> int:
     command, cfg = parse_subcommand_or_exit(
-        {name: config for name, (config, _) in COMMANDS.items()},
+        COMMANDS,
         args=argv,
         prog="torl-dataset",
         description=__doc__,

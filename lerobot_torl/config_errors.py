@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 import sys
 from pathlib import Path
-from typing import Any, Sequence, TypeVar
+from typing import Any, Callable, Sequence, TypeVar
 
 from draccus.utils import DecodingError, ParsingError
 
@@ -141,13 +141,14 @@ def parse_command_or_exit(
 
 
 def parse_subcommand_or_exit(
-    configs: dict[str, type],
+    configs: dict[str, type | tuple[type, Callable]],
     args: Sequence[str] | None = None,
     prog: str = "",
     description: str | None = None,
 ) -> tuple[str, Any]:
     """``parse_command_or_exit`` with one draccus config class per command: ``configs`` maps each command (in the
-    order the usage lists them) to the config its flags build. ``<prog> -h``/``--help`` prints the usage line
+    order the usage lists them) to the config its flags build, or to a (config, runner) pair as a CLI's command
+    table holds them (the runner is the caller's to call). ``<prog> -h``/``--help`` prints the usage line
     (then ``description``, when given); ``<prog> <command> --help`` lists that command's flags; a missing or unknown
     command is one ``error:`` line and exit 2, and so is a bad flag (``parse_or_exit``). Returns (command, cfg)."""
     args = list(sys.argv[1:] if args is None else args)
@@ -161,7 +162,9 @@ def parse_subcommand_or_exit(
     if not args or args[0] not in configs:
         print(f"{prog}: error: {usage}", file=sys.stderr)
         raise SystemExit(2)
-    return args[0], parse_or_exit(configs[args[0]], args=args[1:], prog=f"{prog} {args[0]}")
+    config = configs[args[0]]
+    config = config[0] if isinstance(config, tuple) else config
+    return args[0], parse_or_exit(config, args=args[1:], prog=f"{prog} {args[0]}")
 
 
 def root_config_error(exc: BaseException) -> ConfigError | None:

@@ -324,13 +324,16 @@ def run_expert(cfg: ExpertConfig) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"record": RecordConfig, "render": RenderConfig, "expert": ExpertConfig}
-RUNNERS = {"record": run_record, "render": run_render, "expert": run_expert}
+COMMANDS = {
+    "record": (RecordConfig, run_record),
+    "render": (RenderConfig, run_render),
+    "expert": (ExpertConfig, run_expert),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     command, cfg = parse_subcommand_or_exit(COMMANDS, args=argv, prog="torl-sim", description=__doc__)
-    return RUNNERS[command](cfg)
+    return COMMANDS[command][1](cfg)
 
 
 if __name__ == "__main__":

@@ -312,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
 
     os.environ.setdefault("MUJOCO_GL", "egl")  # the sim renders headless unless told otherwise
     command, cfg = parse_subcommand_or_exit(
-        {name: config for name, (config, _) in COMMANDS.items()},
+        COMMANDS,
         args=argv,
         prog="torl-eval",
         description=__doc__,

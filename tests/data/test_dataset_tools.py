@@ -398,10 +398,8 @@ def test_defaults_match_the_old_cli():
     from dataset_tools import cli
     from lerobot_torl.config_errors import parse_subcommand_or_exit
 
-    configs = {name: config for name, (config, _) in cli.COMMANDS.items()}
-
     def parse(*argv):
-        return parse_subcommand_or_exit(configs, list(argv), "torl-dataset")[1]
+        return parse_subcommand_or_exit(cli.COMMANDS, list(argv), "torl-dataset")[1]
 
     cfg = parse("validate", "--dataset.root=d")
     assert (cfg.fps, cfg.max_per_check, cfg.json) == (None, 10, False)

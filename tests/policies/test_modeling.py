@@ -530,6 +530,59 @@ def test_contact_replanning_flags_are_checked():
         TorlReferenceConfig(backbone="small", tokenizer="torl_offline", contact_force_threshold=0.0)
 
 
+def test_temporal_ensembling_executes_the_weighted_mean_of_every_queued_prediction(
+    small_policy_bundle, synthetic_dataset
+):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    policy, pre, _, _ = small_policy_bundle
+    dataset = LeRobotDataset("local/synthetic", root=synthetic_dataset)
+    cfg, coeff = policy.config, 0.5
+    saved = cfg.n_action_steps
+    chunks, sample = [], policy.predict_action_chunk
+
+    def capture(batch, **kwargs):
+        chunks.append(sample(batch, **kwargs))
+        return chunks[-1]
+
+    try:
+        cfg.n_action_steps, cfg.temporal_ensemble_coeff = 1, coeff
+        policy.predict_action_chunk = capture
+        policy.reset()
+        executed = []
+        for frame in range(3):
+            item = dict(dataset[LENGTH + frame])
+            for key in ("index", "action", "next.reward", "next.done"):
+                item.pop(key, None)
+            executed.append(policy.select_action(pre(item)))
+        assert len(chunks) == 3  # a chunk sampled at every step
+        w = torch.exp(-coeff * torch.arange(3.0))  # oldest prediction first
+        assert torch.allclose(executed[0], chunks[0][:, 0])
+        assert torch.allclose(executed[1], (w[0] * chunks[0][:, 1] + w[1] * chunks[1][:, 0]) / w[:2].sum())
+        expected = (w[0] * chunks[0][:, 2] + w[1] * chunks[1][:, 1] + w[2] * chunks[2][:, 0]) / w.sum()
+        assert torch.allclose(executed[2], expected, atol=1e-6)
+        assert not torch.allclose(executed[2], chunks[2][:, 0])
+    finally:
+        del policy.predict_action_chunk
+        cfg.n_action_steps, cfg.temporal_ensemble_coeff = saved, None
+        policy.reset()
+
+
+def test_temporal_ensembling_flags_are_checked():
+    from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
+
+    with pytest.raises(ConfigError, match="needs --policy.n_action_steps=1"):
+        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", temporal_ensemble_coeff=0.01)
+    with pytest.raises(ConfigError, match="contact_n_action_steps unset"):
+        TorlReferenceConfig(
+            backbone="small",
+            tokenizer="torl_offline",
+            n_action_steps=1,
+            temporal_ensemble_coeff=0.01,
+            contact_n_action_steps=1,
+        )
+
+
 def test_inference_noise_scale_zero_samples_the_central_chunk(small_policy_bundle, synthetic_dataset):
     policy, pre, _, _ = small_policy_bundle
     raw = training_batch(synthetic_dataset, policy, (6, 36))

@@ -34,6 +34,9 @@ def test_schedule_counts_snapshots_and_checkpoints(tmp_path):
     assert warm >= 20 and online >= 24
     # UTD 5 on online chunks, after the warmup updates
     assert runner.learner.step_count == 30 + 5 * online
+    utd = runner.utd_report()  # waiting for the learner keeps the ratio exact while collecting
+    assert utd["utd_ratio_during_collection"] == utd["utd_ratio_overall"] == 5.0
+    assert utd["updates_after_collection"] == 0
     assert runner.learner.critic_updates == runner.learner.step_count
     assert runner.learner.actor_updates == runner.learner.step_count // 2
     versions = runner.replay.column("actor_version")
@@ -123,6 +126,11 @@ def test_slow_learner_never_stalls_collection(tmp_path):
         and learner_steps_when_collection_done[0] <= SCHEDULE.warmup_updates + 1
     )
     assert runner.learner.step_count == 30 + 5 * runner.online_chunks()
+    # the summary says so: almost none of the configured UTD was kept while collecting, the rest ran after
+    utd = runner.utd_report()
+    assert utd["utd_ratio_overall"] == 5.0 and utd["utd_ratio_during_collection"] < 1.0
+    assert utd["updates_after_collection"] > 4 * runner.online_chunks()
+    assert utd["mean_snapshot_lag"] >= 0
 
 
 def test_a_window_that_never_opens_fails_loudly(tmp_path):

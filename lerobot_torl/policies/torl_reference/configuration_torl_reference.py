@@ -106,6 +106,11 @@ class TorlReferenceConfig(PI05Config):
     # pads feel while free-space motion still runs whole chunks. None: off (the paper's fixed K).
     contact_n_action_steps: int | None = None
     contact_force_threshold: float = 0.5
+    # Temporal ensembling, an evaluation-time switch (ACT's Algorithm 2, LeRobot's ACTTemporalEnsembler): a chunk
+    # is sampled at every control step and the executed action is the exponentially weighted mean of every
+    # queued chunk's prediction for this step (w_i = exp(-coeff * i), oldest first; ACT uses 0.01). Needs
+    # n_action_steps=1. None: off (chunks run from a queue, pi0.5's way).
+    temporal_ensemble_coeff: float | None = None
     # Units of the delta chunk the flow models. "action": every step in the action's normalisation scale (one
     # unit per joint). "per_horizon": step h in units of std(a_{t+h} - s_t) over the training dataset (saved with
     # the checkpoint), so the first steps, which are small but are the ones executed first, are modelled as
@@ -153,6 +158,16 @@ class TorlReferenceConfig(PI05Config):
                 "it touch)"
             )
         check_range("--policy.contact_force_threshold", self.contact_force_threshold, 0.0, low_open=True)
+        if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
+            raise ConfigError(
+                f"--policy.temporal_ensemble_coeff={self.temporal_ensemble_coeff} samples a chunk every step and "
+                f"needs --policy.n_action_steps=1 (got {self.n_action_steps})"
+            )
+        if self.temporal_ensemble_coeff is not None and self.contact_n_action_steps is not None:
+            raise ConfigError(
+                "--policy.temporal_ensemble_coeff re-plans at every step already; leave "
+                "--policy.contact_n_action_steps unset"
+            )
         check_range("--policy.tokenizer_max_length", self.tokenizer_max_length, 1)
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812
 from lerobot.configs import NormalizationMode
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.common.flow_matching import euler_integrate
 from lerobot.policies.common.vla_utils import make_att_2d_masks, pad_vector, prepare_attention_masks_4d
 from lerobot.policies.pi05.modeling_pi05 import PI05Policy
@@ -228,6 +229,10 @@ class TorlReferencePolicy(PI05Policy):
             self.config.control_fps, self.config.wrench_history_len, self.config.wrench_history_window_s
         )
         self._buffer_batch = None
+        coeff = self.config.temporal_ensemble_coeff
+        self._temporal_ensembler = (
+            None if coeff is None else ACTTemporalEnsembler(coeff, self.config.chunk_size)
+        )
 
     @staticmethod
     def current_wrench(batch: dict[str, Tensor]) -> Tensor:
@@ -512,6 +517,9 @@ class TorlReferencePolicy(PI05Policy):
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor]) -> Tensor:
         self.observe_wrench(batch)
+        if self._temporal_ensembler is not None:
+            self.eval()
+            return self._temporal_ensembler.update(self.predict_action_chunk(batch))
         if self._contact_replan_due(batch):
             self._action_queue.clear()
         return super().select_action(batch)

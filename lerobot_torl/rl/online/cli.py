@@ -317,6 +317,8 @@ def run(cfg: TorlOnlineConfig) -> dict:
             "online_chunks": runner.online_chunks(),
             "warmup_chunks": runner.warmup_chunks(),
         }
+        if not cfg.eval_only:
+            summary["utd"] = runner.utd_report()
         if cfg.eval_episodes:
             summary["reference_eval"] = runner.evaluate(cfg.eval_episodes, use_actor=False)
             summary["refiner_eval"] = runner.evaluate(cfg.eval_episodes, use_actor=True)

@@ -142,6 +142,9 @@ class OnlineRunner:
         self.data_ready = threading.Condition()
         self._learner_lock = threading.Lock()
         self.warmup_updates_done = 0
+        self.updates_at_collection_end: int | None = (
+            None  # learner steps when the online budget was collected
+        )
         self.checkpoint_dir = self.out / "checkpoints"
         replay_dir = self.out / "replay"
         last = self.last_checkpoint()
@@ -418,11 +421,35 @@ class OnlineRunner:
             learner_thread.join()
         if learner_thread.error is not None:
             raise RuntimeError("the learner thread failed") from learner_thread.error
+        self.updates_at_collection_end = self.learner.step_count
         # finish the updates owed for the last chunks, then a final checkpoint
         while self._owed() > 0:
             self.learner_step()
         self.snapshot.publish(self.learner.actor, self.learner.step_count)
         self.save_checkpoint()
+
+    def utd_report(self) -> dict[str, float | int]:
+        """The update-to-data ratio the run kept while it collected, beside the configured one. Without
+        ``wait_for_learner`` a learner slower than the collector falls behind: the collector acts with older
+        snapshots (``mean_snapshot_lag``, learner steps between the snapshot an episode ended with and the
+        learner) and the updates still owed run after collection, where they no longer shape the data."""
+        collected = self.online_chunks()
+        total = self.learner.step_count - self.warmup_updates_done
+        end = (
+            self.learner.step_count
+            if self.updates_at_collection_end is None
+            else self.updates_at_collection_end
+        )
+        during = end - self.warmup_updates_done
+        online = [s for s in self.stats if s.phase == "online"]
+        lag = [s.learner_step - s.actor_version for s in online if s.actor_version >= 0]
+        return {
+            "utd_ratio_configured": self.learner.cfg.utd_ratio,
+            "utd_ratio_during_collection": round(during / collected, 3) if collected else 0.0,
+            "utd_ratio_overall": round(total / collected, 3) if collected else 0.0,
+            "updates_after_collection": total - during,
+            "mean_snapshot_lag": round(float(np.mean(lag)), 1) if lag else 0.0,
+        }
 
     def evaluate(self, episodes: int, *, use_actor: bool, seed0: int = 10_000) -> dict:
         """Autonomous trials: no interventions, no updates, nothing stored."""
