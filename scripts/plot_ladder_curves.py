@@ -28,6 +28,16 @@ RUNS = {  # label -> the run's log: lerobot-train's "step:... action_loss:..." l
     "R0 cup torl, wide backbone (16 nominal clean demos)": "train_log_r0c_cup_w.txt",
     "R0 egg torl, wide backbone (16 nominal clean demos)": "train_log_r0c_egg_w.txt",
 }
+# --policy.delta_scale=per_horizon runs model the chunk in other units: their loss is on its own panel.
+RUNS_PER_HORIZON = {
+    "R0 cup torl, 16 nominal clean demos, 10k steps": "train_log_r0cph10k_cup.txt",
+    "R0 cup torl, 16 nominal corrective demos": "train_log_r0dart_cup.txt",
+    "R0 egg torl, 16 nominal corrective demos": "train_log_r0dart_egg.txt",
+    "R1 cup torl, 100 corrective demos, 10k steps": "train_log_r1dart_cup.txt",
+    "R1 egg torl, 100 corrective demos, 10k steps": "train_log_r1dart_egg.txt",
+    "R1 cup torl, 100 corrective demos, 64 px": "train_log_r1dart64_cup.txt",
+    "R1 egg torl, 100 corrective demos, 64 px": "train_log_r1dart64_egg.txt",
+}
 STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
 LOG_FREQ = 100  # every run logged with --log_freq=100; LeRobot rounds the printed step (1.1K -> "1K")
 
@@ -44,17 +54,22 @@ def main(folder: str) -> Path:
     import matplotlib.pyplot as plt
 
     root = Path(folder)
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.set_prop_cycle(color=plt.cm.tab20.colors)  # more runs than the default cycle's ten colours
-    for label, name in RUNS.items():
-        if (root / name).is_file():
-            ax.plot(*read_curve(root / name), label=label)
-    ax.set_yscale("log")
-    ax.set_xlabel("lerobot-train step (batch 8)")
-    ax.set_ylabel("action flow-matching loss")
-    ax.set_title("Learnability ladder: small torl_reference on the 2-core CPU")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5))
+    panels = (
+        (RUNS, "delta_scale=action"),
+        (RUNS_PER_HORIZON, "delta_scale=per_horizon (other units)"),
+    )
+    for ax, (runs, units) in zip(axes, panels, strict=True):
+        ax.set_prop_cycle(color=plt.cm.tab20.colors)  # more runs than the default cycle's ten colours
+        for label, name in runs.items():
+            if (root / name).is_file():
+                ax.plot(*read_curve(root / name), label=label)
+        ax.set_yscale("log")
+        ax.set_xlabel("lerobot-train step (batch 8)")
+        ax.set_ylabel(f"action flow-matching loss, {units}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    fig.suptitle("Learnability ladder: small torl_reference on the 2-core CPU")
     fig.tight_layout()
     out = root / "loss_curves.png"
     fig.savefig(out, dpi=110)
