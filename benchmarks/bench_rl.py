@@ -44,6 +44,10 @@ def _ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
 
 
+# (m, k, n) of the plain matmul loops a learner's rate is compared with: the nets' layer shape, and a large square
+CEILING_SHAPES = {"layer_256": (256, 256, 256), "square_1024": (1024, 1024, 1024)}
+
+
 def update_flops(learner: Learner, batch: dict) -> int:
     """Floating-point operations of one learner update (every matmul of forward and backward), averaged over
     one actor period: the actor is updated every ``actor_update_every`` critic steps."""
@@ -115,6 +119,7 @@ def main() -> None:
                 "actor": sum(p.numel() for p in learner.actor.parameters()),
                 "critics": sum(p.numel() for p in learner.critics.parameters()),
             }
+            flops = update_flops(learner, batches[0])  # the same at every thread count
             for threads in args.threads:
                 n = set_threads(threads)
                 for b in batches[:3]:
@@ -127,13 +132,9 @@ def main() -> None:
                         learner.step(b)
                     sync()
                     rates.append(len(batches) / (time.perf_counter() - t0))
-                flops = update_flops(learner, batches[0])
                 median = statistics.median(rates)
                 entry = {"median": round(median, 1), "runs": [round(r, 1) for r in rates], "flops": flops}
-                for shape, (m, k, nn) in {
-                    "layer_256": (256, 256, 256),
-                    "square_1024": (1024, 1024, 1024),
-                }.items():
+                for shape, (m, k, nn) in CEILING_SHAPES.items():
                     ceiling = 1.0 / matmul_ceiling(flops, m, k, nn, args.repeats, args.device, sync)
                     entry[f"ceiling_updates_per_s/{shape}"] = round(ceiling, 1)
                     entry[f"fraction_of_ceiling/{shape}"] = round(median / ceiling, 3)

@@ -264,3 +264,40 @@ def test_a_bundled_policy_moves_with_its_parts(small_reference, tmp_path):
     np.testing.assert_allclose(
         action, expected[0, 0].numpy(), rtol=1e-5, atol=1e-6
     )  # the bundled refiner acts
+
+
+def test_paths_given_relative_to_the_working_directory_are_saved_so_the_policy_loads(
+    small_reference, tmp_path, monkeypatch
+):
+    """A command-line path is relative to where torl-deploy runs, a config.json path to the policy directory: the
+    unbundled policy names its parts absolutely, the bundled one relative to itself, and both load from elsewhere."""
+    import shutil
+
+    from lerobot_torl.policies.torl.cli import main as deploy_main
+    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy
+
+    policy_dir, tok_dir, width = small_reference
+    shutil.copytree(policy_dir, tmp_path / "reference")
+    shutil.copytree(tok_dir, tmp_path / "token_encoder")
+    refiner_checkpoint(tmp_path / "online_run" / "checkpoints" / "000100", width)
+    monkeypatch.chdir(tmp_path)
+    common = [
+        "--reference_path=reference",
+        "--token_encoder_path=token_encoder",
+        '--refiners={"latch_lock": "online_run"}',
+        "--fixed_route=latch_lock",
+    ]
+    assert deploy_main([*common, "--output_dir=plain"]) == 0
+    assert deploy_main([*common, "--bundle=true", "--output_dir=bundled"]) == 0
+    plain = json.loads((tmp_path / "plain" / "config.json").read_text())
+    assert plain["reference_path"] == str(tmp_path / "reference")
+    assert plain["token_encoder_path"] == str(tmp_path / "token_encoder")
+    # a torl-online run directory is named by its newest checkpoint
+    assert plain["refiners"] == {"latch_lock": str(tmp_path / "online_run" / "checkpoints" / "000100")}
+    assert json.loads((tmp_path / "bundled" / "config.json").read_text())["reference_path"] == "../reference"
+    monkeypatch.chdir(tmp_path / "plain")  # from another working directory
+    for name in ("plain", "bundled"):
+        policy = TorlPolicy.from_pretrained(tmp_path / name)
+        assert policy.reference is not None and "latch_lock" in policy.refiners
+    with pytest.raises(ConfigError, match="is inside --output_dir"):
+        deploy_main(["--reference_path=../reference", "--output_dir=..", "--fixed_route=base"])

@@ -4,7 +4,7 @@ The checkpoint *references* its parts by path (the frozen reference can be sever
 ``torl_reference`` checkpoint, its token encoder, an optional stage estimator and one refiner checkpoint
 per refined stage. Without an estimator every chunk takes ``fixed_route`` (a refined stage or ``base``).
 A relative part path is relative to the policy directory, so a policy shipped with its parts beside it
-(``torl-deploy --relative_paths=true``, e.g. under ``models/``) loads from any clone or Hub download.
+(``torl-deploy --bundle=true``, e.g. under ``models/``) loads from any clone or Hub download.
 """
 
 from __future__ import annotations

@@ -142,9 +142,8 @@ class OnlineRunner:
         self.data_ready = threading.Condition()
         self._learner_lock = threading.Lock()
         self.warmup_updates_done = 0
-        self.updates_at_collection_end: int | None = (
-            None  # learner steps when the online budget was collected
-        )
+        # learner steps when the online budget was collected (utd_report); None until then
+        self.updates_at_collection_end: int | None = None
         self.checkpoint_dir = self.out / "checkpoints"
         replay_dir = self.out / "replay"
         last = self.last_checkpoint()
