@@ -7,6 +7,7 @@ one ``reference_query`` per chunk gives A_ref, W_ref (absolute) and z_vla. The s
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,10 @@ from lerobot_torl.data.schema import FPS
 from lerobot_torl.data.wrench import HISTORY_SPACING_S, WrenchHistoryBuffer
 from lerobot_torl.rl.config import ContextDims
 from lerobot_torl.rl.refiner.context import ReferenceQuery
+
+# The reference's own execution switches: they shape how lerobot-eval runs the reference alone; Stage II queries it
+# once per K-step chunk and the refiner (or base) executes that chunk, so inside Stage II they do nothing.
+REFERENCE_EXECUTION_FIELDS = ("temporal_ensemble_coeff", "contact_n_action_steps")
 
 
 class WrenchHistory:
@@ -81,6 +86,15 @@ class TorlReferenceSide:
             raise ValueError(
                 f"{policy_path}: the reference's wrench history ({cfg.wrench_history_len} samples over "
                 f"{cfg.wrench_history_window_s} s) differs from Stage II's ({dims.history} samples, {HISTORY_SPACING_S} s apart)"
+            )
+        unused = {f: getattr(cfg, f) for f in REFERENCE_EXECUTION_FIELDS if getattr(cfg, f, None) is not None}
+        if unused:
+            logging.warning(
+                "%s: the reference's execution settings %s are not used by Stage II, which queries it once per "
+                "%d-step chunk (docs/online.md, 'The reference inside Stage II')",
+                policy_path,
+                unused,
+                dims.chunk,
             )
 
     def reset(self) -> None:

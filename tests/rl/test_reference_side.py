@@ -37,3 +37,21 @@ def test_reference_side_gives_a_full_query_from_one_reference_call(small_referen
     np.testing.assert_allclose(
         batch[WRENCH_HISTORY][0].numpy(), (obs["wrench_history"] - obs["wrench"]) / scale, rtol=1e-5
     )
+
+
+def test_reference_execution_settings_are_named_as_unused_inside_stage_ii(small_reference, tmp_path, caplog):
+    import json
+    import shutil
+
+    policy_dir, tok_dir, width = small_reference
+    with caplog.at_level("WARNING"):
+        TorlReferenceSide(str(policy_dir), ContextDims(z_vla=width), "flip the latch", str(tok_dir))
+    assert "not used by Stage II" not in caplog.text
+    replanning = tmp_path / "replanning"
+    shutil.copytree(policy_dir, replanning)
+    config = json.loads((replanning / "config.json").read_text())
+    config["contact_n_action_steps"] = 5
+    (replanning / "config.json").write_text(json.dumps(config))
+    with caplog.at_level("WARNING"):
+        TorlReferenceSide(str(replanning), ContextDims(z_vla=width), "flip the latch", str(tok_dir))
+    assert "not used by Stage II" in caplog.text and "'contact_n_action_steps': 5" in caplog.text
