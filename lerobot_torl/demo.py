@@ -437,29 +437,23 @@ def _ordering_statement(runs: dict[str, dict]) -> list[str]:
 
 
 def _online_summary(variant: str, run_dir: Path) -> str | None:
-    import csv
+    from lerobot_torl.rl.online.episode_log import EPISODE_LOG, quarter_statistics, read_episode_log
 
-    path = run_dir / "episodes.csv"
-    if not path.is_file():
+    if not (run_dir / EPISODE_LOG).is_file():
         return None
-    rows = [r for r in csv.DictReader(path.open()) if r.get("phase") == "online"]
+    quarters = quarter_statistics(read_episode_log(run_dir))
     summary = _load_json(run_dir / "summary.json") or {}
-    if not rows:
+    if quarters is None:
         return f"| {variant} | {summary.get('learner_steps', '—')} | 0 | — | — | — | — |"
-    quarter = max(1, len(rows) // 4)
-    early, late = rows[:quarter], rows[-quarter:]
+    early, late = quarters["first_quarter"], quarters["last_quarter"]
 
-    def mean(part, key, as_bool=False):
-        values = [(r[key] == "True") if as_bool else float(r[key]) for r in part]
-        return sum(values) / len(values)
-
-    def pair(key, fmt, as_bool=False):
-        return f"{fmt.format(mean(early, key, as_bool))} → {fmt.format(mean(late, key, as_bool))}"
+    def pair(key, fmt):
+        return f"{fmt.format(early[key])} → {fmt.format(late[key])}"
 
     return (
-        f"| {variant} | {summary.get('learner_steps', '—')} | {len(rows)} | {pair('success', '{:.0%}', True)} | "
-        f"{pair('human_step_ratio', '{:.2f}')} | {pair('interventions', '{:.2f}')} | "
-        f"{pair('intervention_free', '{:.0%}', True)} |"
+        f"| {variant} | {summary.get('learner_steps', '—')} | {quarters['episodes']} | "
+        f"{pair('success_rate', '{:.0%}')} | {pair('human_step_ratio', '{:.2f}')} | "
+        f"{pair('interventions_per_episode', '{:.2f}')} | {pair('intervention_free_episodes', '{:.0%}')} |"
     )
 
 

@@ -106,13 +106,19 @@ def run(args: TorlDiagnoseConfig) -> dict:
         [(f"{w} {k}", v) for w, d in report["table9"].items() for k, v in d.items()],
     )
     if args.episode_log:
-        from lerobot_torl.rl.online.episode_log import read_episode_log
+        from lerobot_torl.rl.online.episode_log import (
+            episode_log_statistics,
+            quarter_statistics,
+            read_episode_log,
+        )
 
         log = read_episode_log(args.episode_log)
-        report["table9_episodes"] = {
-            f"last_{n}": diagnostics.episode_log_statistics(log, n) for n in args.last_episodes
-        }
-        report["table9_episodes"]["all"] = diagnostics.episode_log_statistics(log)
+        report["table9_episodes"] = {f"last_{n}": episode_log_statistics(log, n) for n in args.last_episodes}
+        report["table9_episodes"]["all"] = episode_log_statistics(log)
+        quarters = quarter_statistics(log)
+        if quarters is not None:
+            report["table9_episodes"]["first_quarter"] = quarters["first_quarter"]
+            report["table9_episodes"]["last_quarter"] = quarters["last_quarter"]
         _print_table(
             "Table 9: online episodes (episodes.csv, whole episodes)",
             [(f"{w} {k}", v) for w, d in report["table9_episodes"].items() for k, v in d.items()],

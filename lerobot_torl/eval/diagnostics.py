@@ -195,18 +195,3 @@ def reference_vs_actor_chunks(learner: Learner, replay: ChunkReplay, rows: np.nd
         for k in ("z_vla", "proprio", "wrench", "wrench_history", "a_ref", "w_ref")
     }
     return policy_chunk(learner.actor, learner.normalizer, ctx).numpy()
-
-
-def episode_log_statistics(stats: list, last_episodes: int | None = None, phase: str = "online") -> dict:
-    """Table 9 from a run's ``episodes.csv`` (whole episodes, in and out of the window) for one phase."""
-    rows = [s for s in stats if s.phase == phase]
-    if last_episodes is not None:
-        rows = rows[-last_episodes:]
-    steps = sum(s.steps for s in rows)
-    return {
-        "episodes": len(rows),
-        "success_rate": sum(s.success for s in rows) / max(len(rows), 1),
-        "human_step_ratio": sum(s.human_steps for s in rows) / max(steps, 1),
-        "interventions_per_episode": sum(s.interventions for s in rows) / max(len(rows), 1),
-        "intervention_free_episodes": sum(s.intervention_free for s in rows) / max(len(rows), 1),
-    }

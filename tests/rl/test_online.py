@@ -99,6 +99,30 @@ def test_an_episode_log_with_other_columns_is_an_error_naming_the_file(tmp_path)
         read_episode_log(tmp_path)
 
 
+def test_quarter_statistics_compare_the_first_and_last_quarter_of_online_episodes():
+    from lerobot_torl.rl.online.episode_log import EpisodeStats, quarter_statistics
+
+    def episode(i, phase, steps, human, takeovers, success):
+        return EpisodeStats(
+            i, phase, 0, 0, 1, steps, human, human / steps, takeovers, takeovers == 0, success, 1.0
+        )
+
+    log = [episode(0, "warmup", 100, 100, 1, True)]  # not online: left out
+    log += [episode(1, "online", 100, 60, 2, False), episode(2, "online", 300, 60, 1, True)]
+    log += [episode(i, "online", 100, 50, 1, False) for i in range(3, 7)]
+    log += [episode(7, "online", 200, 0, 0, True), episode(8, "online", 200, 20, 1, True)]
+    quarters = quarter_statistics(log)
+    assert quarters["episodes"] == 8
+    first, last = quarters["first_quarter"], quarters["last_quarter"]
+    assert first["episodes"] == last["episodes"] == 2
+    assert first["human_step_ratio"] == 120 / 400  # pooled over steps, not the mean of 0.6 and 0.2
+    assert last["human_step_ratio"] == 20 / 400
+    assert (first["interventions_per_episode"], last["interventions_per_episode"]) == (1.5, 0.5)
+    assert (first["success_rate"], last["success_rate"]) == (0.5, 1.0)
+    assert (first["intervention_free_episodes"], last["intervention_free_episodes"]) == (0.0, 0.5)
+    assert quarter_statistics(log[:1]) is None
+
+
 def test_slow_learner_never_stalls_collection(tmp_path):
     release = threading.Event()
     learner_steps_when_collection_done = []

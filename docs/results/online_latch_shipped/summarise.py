@@ -2,14 +2,18 @@
 online episodes' Table 9 statistics (first vs last quarter); pooled counts with a one-sided Fisher exact test and a
 paired sign test over the shared scoring scenes, each against the reference deployed the same way.
 
-    python summarise.py summary.json [outputs/stage2] 2> summary.md
+    python summarise.py summary.json [outputs/stage2 | runs] 2> summary.md
+
+The quarter statistics are torl-diagnose's (``quarter_statistics``: the human-step ratio pooled over each quarter's
+steps).
 """
 
-import csv
 import json
 import sys
 from math import comb
 from pathlib import Path
+
+from lerobot_torl.rl.online.episode_log import EPISODE_LOG, quarter_statistics, read_episode_log
 
 RUNS = Path(sys.argv[2] if len(sys.argv) > 2 else "outputs/stage2")
 
@@ -31,48 +35,36 @@ def sign_test_greater(wins: int, losses: int) -> float:
 
 
 def table9(run: Path) -> dict | None:
-    path = run / "episodes.csv"
-    if not path.is_file():
+    if not (run / EPISODE_LOG).is_file():
         return None
-    rows = list(csv.DictReader(path.open()))
-    online = [r for r in rows if r["phase"] == "online"]
-    if not online:
-        return None
-    quarter = max(1, len(online) // 4)
+    return quarter_statistics(read_episode_log(run))
 
-    def mean(part, key):
-        values = [
-            (r[key] == "True") if key in ("success", "intervention_free") else float(r[key]) for r in part
-        ]
-        return sum(values) / len(values)
 
-    def first_last(key):
-        return (mean(online[:quarter], key), mean(online[-quarter:], key))
-
-    return {
-        "online_episodes": len(online),
-        "warmup_episodes": len(rows) - len(online),
-        "human_step_ratio": first_last("human_step_ratio"),
-        "interventions": first_last("interventions"),
-        "success": first_last("success"),
-    }
+def run_dirs(name: str) -> tuple[Path, Path]:
+    """(scored eval dir, online run dir) of one run: outputs/stage2/{eval,online}/<name> as the commands write
+    them, or runs/<name> holding both as committed here."""
+    if (RUNS / "eval").is_dir():
+        return RUNS / "eval" / name, RUNS / "online" / name
+    return RUNS / name, RUNS / name
 
 
 def main() -> None:
     runs = {}
-    for scored in sorted((RUNS / "eval").glob("*_s*")):
+    names = sorted(p.name for p in (RUNS / "eval" if (RUNS / "eval").is_dir() else RUNS).glob("*_s*"))
+    for name in names:
+        scored, online = run_dirs(name)
         if not (scored / "eval_info.json").is_file():
             continue  # not scored (yet)
         info = json.loads((scored / "eval_info.json").read_text())
         per_episode = info["per_task"][0]["metrics"]["successes"]
-        variant, seed = scored.name.rsplit("_s", 1)
-        runs[scored.name] = {
+        variant, seed = name.rsplit("_s", 1)
+        runs[name] = {
             "variant": variant,
             "seed": int(seed),
             "successes": int(sum(per_episode)),
             "trials": len(per_episode),
             "per_episode": per_episode,
-            "table9": table9(RUNS / "online" / scored.name),
+            "table9": table9(online),
         }
     Path(sys.argv[1]).write_text(json.dumps(runs, indent=1))
     reference = runs.get("reference_s0")
@@ -97,12 +89,9 @@ def main() -> None:
             )
             paired = f"{wins} / {losses} (p = {sign_test_greater(wins, losses):.2f})"
         stats = [r["table9"] for r in group if r["table9"]]
-        ratio = (
-            "; ".join(f"{t['human_step_ratio'][0]:.2f} -> {t['human_step_ratio'][1]:.2f}" for t in stats)
-            or "—"
-        )
-        takeovers = (
-            "; ".join(f"{t['interventions'][0]:.2f} -> {t['interventions'][1]:.2f}" for t in stats) or "—"
+        ratio, takeovers = (
+            "; ".join(f"{t['first_quarter'][key]:.2f} -> {t['last_quarter'][key]:.2f}" for t in stats) or "—"
+            for key in ("human_step_ratio", "interventions_per_episode")
         )
         seeds = [r["seed"] for r in group]
         print(

@@ -132,6 +132,43 @@ def read_episode_log(run_dir: str | Path) -> list[EpisodeStats]:
         return [_stats_from_csv(row) for row in reader]
 
 
+def log_statistics(rows: list[EpisodeStats]) -> dict:
+    """The paper's Table 9 over these episodes: success, human-controlled step ratio (pooled over their steps),
+    takeovers per episode, intervention-free share."""
+    steps = sum(s.steps for s in rows)
+    return {
+        "episodes": len(rows),
+        "success_rate": sum(s.success for s in rows) / max(len(rows), 1),
+        "human_step_ratio": sum(s.human_steps for s in rows) / max(steps, 1),
+        "interventions_per_episode": sum(s.interventions for s in rows) / max(len(rows), 1),
+        "intervention_free_episodes": sum(s.intervention_free for s in rows) / max(len(rows), 1),
+    }
+
+
+def episode_log_statistics(
+    stats: list[EpisodeStats], last_episodes: int | None = None, phase: str = "online"
+) -> dict:
+    """Table 9 from a run's ``episodes.csv`` (whole episodes, in and out of the window) for one phase."""
+    rows = [s for s in stats if s.phase == phase]
+    if last_episodes is not None:
+        rows = rows[-last_episodes:]
+    return log_statistics(rows)
+
+
+def quarter_statistics(stats: list[EpisodeStats], phase: str = "online") -> dict | None:
+    """Table 9 over the first and the last quarter of one phase's episodes (the paper's early vs late
+    comparison; a quarter is at least one episode), or None when the phase has no episode."""
+    rows = [s for s in stats if s.phase == phase]
+    if not rows:
+        return None
+    quarter = max(1, len(rows) // 4)
+    return {
+        "episodes": len(rows),
+        "first_quarter": log_statistics(rows[:quarter]),
+        "last_quarter": log_statistics(rows[-quarter:]),
+    }
+
+
 def plot_comparison(runs: dict[str, str | Path], path: str | Path, window: int = 20) -> Path:
     """Rolling success rate and human-controlled step ratio of several runs (e.g. variants) on shared axes."""
     import matplotlib
