@@ -38,6 +38,7 @@ RUNS_PER_HORIZON = {
     "R1 cup torl, 100 corrective demos, 64 px": "train_log_r1dart64_cup.txt",
     "R1 egg torl, 100 corrective demos, 64 px": "train_log_r1dart64_egg.txt",
     "R1 egg torl, 100 corrective demos, 64 px, 10k steps": "train_log_r1dart64x10_egg.txt",
+    "R1 egg torl, 100 corrective demos, 64 px, training seed 1": "train_log_r1dart64s1_egg.txt",
     "R1 cup torl, 200 corrective demos, 64 px, 10k steps": "train_log_r1dart200x64_cup.txt",
 }
 STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
