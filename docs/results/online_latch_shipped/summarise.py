@@ -16,6 +16,9 @@ from pathlib import Path
 from lerobot_torl.rl.online.episode_log import EPISODE_LOG, quarter_statistics, read_episode_log
 
 RUNS = Path(sys.argv[2] if len(sys.argv) > 2 else "outputs/stage2")
+# Scored and online run directories: outputs/stage2/{eval,online}/<name> as the commands write them, or runs/<name>
+# holding both as committed here.
+EVAL_DIR, ONLINE_DIR = (RUNS / "eval", RUNS / "online") if (RUNS / "eval").is_dir() else (RUNS, RUNS)
 
 
 def fisher_greater(a: int, n1: int, b: int, n2: int) -> float:
@@ -40,19 +43,10 @@ def table9(run: Path) -> dict | None:
     return quarter_statistics(read_episode_log(run))
 
 
-def run_dirs(name: str) -> tuple[Path, Path]:
-    """(scored eval dir, online run dir) of one run: outputs/stage2/{eval,online}/<name> as the commands write
-    them, or runs/<name> holding both as committed here."""
-    if (RUNS / "eval").is_dir():
-        return RUNS / "eval" / name, RUNS / "online" / name
-    return RUNS / name, RUNS / name
-
-
 def main() -> None:
     runs = {}
-    names = sorted(p.name for p in (RUNS / "eval" if (RUNS / "eval").is_dir() else RUNS).glob("*_s*"))
-    for name in names:
-        scored, online = run_dirs(name)
+    for name in sorted(p.name for p in EVAL_DIR.glob("*_s*")):
+        scored, online = EVAL_DIR / name, ONLINE_DIR / name
         if not (scored / "eval_info.json").is_file():
             continue  # not scored (yet)
         info = json.loads((scored / "eval_info.json").read_text())
