@@ -6,7 +6,7 @@
   torl-eval plots --policy.path=CKPT --dataset.root=DIR [--estimator_path=DIR [--token_encoder_path=DIR]]
       [--output_dir=outputs/plots]
   torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--policy.device=cuda] [--output_path=FILE.md]
-  torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames=64] [--draws=4]
+  torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames=64] [--draws=4] [--wrench_effect=true]
 
 ``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
 task by default, no interventions, no updates) and writes ``<output_dir>/<method>.json``; ``table`` renders
@@ -181,6 +181,8 @@ class OpenLoopConfig:
     frames: int = 64  # random training frames
     draws: int = 4  # flow-matching noise draws per frame
     seed: int = 0
+    # Also measure how far the wrench moves the chunk on frames in contact (own wrench vs free air, same noise).
+    wrench_effect: bool = False
 
     def check(self) -> None:
         if not (self.policy.path and self.dataset.root):
@@ -295,6 +297,14 @@ def run_open_loop_command(cfg: OpenLoopConfig) -> int:
         device=cfg.policy.device,
     )
     print(report.table())
+    if cfg.wrench_effect:
+        from lerobot_torl.eval.open_loop import wrench_effect_report
+
+        effect = wrench_effect_report(
+            cfg.policy.path, cfg.dataset.root, frames=cfg.frames, seed=cfg.seed, device=cfg.policy.device
+        )
+        print()
+        print(effect.table())
     return 0
 
 

@@ -17,6 +17,14 @@ import numpy as np
 JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6", "gripper")
 
 
+def _per_joint_table(title: str, rows: list[tuple[str, np.ndarray]], digits: int) -> str:
+    """A markdown table, one row per (name, (7,) values), joints as columns, under a one-line title."""
+    lines = [title, "", "| | " + " | ".join(JOINTS) + " |", "|---" * (len(JOINTS) + 1) + "|"]
+    for name, row in rows:
+        lines.append(f"| {name} | " + " | ".join(f"{v:.{digits}f}" for v in row) + " |")
+    return "\n".join(lines)
+
+
 @dataclass
 class OpenLoopReport:
     frames: int
@@ -27,21 +35,67 @@ class OpenLoopReport:
     expert_gap: np.ndarray  # (7,) median over frames of |demo a_0 - state|
 
     def table(self) -> str:
-        lines = [
+        return _per_joint_table(
             f"open-loop error on {self.frames} training frames, {self.draws} noise draws each "
             "(medians over frames; joints in rad, gripper in m)",
-            "",
-            "| | " + " | ".join(JOINTS) + " |",
-            "|---" * (len(JOINTS) + 1) + "|",
-        ]
-        for name, row in (
-            ("first action error", self.first_error),
-            ("executed-chunk error", self.chunk_error),
-            ("spread across draws", self.spread),
-            ("expert command - state", self.expert_gap),
-        ):
-            lines.append(f"| {name} | " + " | ".join(f"{v:.4f}" for v in row) + " |")
-        return "\n".join(lines)
+            [
+                ("first action error", self.first_error),
+                ("executed-chunk error", self.chunk_error),
+                ("spread across draws", self.spread),
+                ("expert command - state", self.expert_gap),
+            ],
+            digits=4,
+        )
+
+
+@dataclass
+class WrenchEffectReport:
+    frames: int
+    steps: int
+    wrench_effect: np.ndarray  # (7,) median over contact frames of the mean |chunk(w) - chunk(free air)|
+    noise_effect: np.ndarray  # (7,) the same between two noise draws with the frame's own wrench
+    demo_motion: np.ndarray  # (7,) median over contact frames of the mean |demo a_k - state|
+
+    def table(self) -> str:
+        return _per_joint_table(
+            f"wrench effect on {self.frames} training frames in contact, first {self.steps} steps of the chunk "
+            "(medians over frames; joints in rad, gripper in m)",
+            [
+                ("frame's wrench vs free-air wrench", self.wrench_effect),
+                ("one noise draw vs another", self.noise_effect),
+                ("demonstrated motion (a_k - state)", self.demo_motion),
+            ],
+            digits=5,
+        )
+
+
+def _load(policy_path: str | Path, dataset_root: str | Path, device: str):
+    """(actor, dataset): the checkpoint as deployed and its training frames with the policy's action chunks."""
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+
+    from lerobot_torl.data.processor_steps import register_training_dataset
+    from lerobot_torl.eval.actors import LeRobotPolicyActor
+
+    actor = LeRobotPolicyActor(policy_path, task_description="", device=device, name="open-loop")
+    root = Path(dataset_root)
+    meta = LeRobotDatasetMetadata("local/open_loop", root=root)
+    register_training_dataset(root, meta.fps)  # the wrench windows of these frames come from this dataset
+    dataset = LeRobotDataset(
+        "local/open_loop", root=root, delta_timestamps=resolve_delta_timestamps(actor.policy.config, meta)
+    )
+    return actor, dataset
+
+
+def _preprocessed(actor, item: dict, copies: int = 1) -> dict:
+    """One dataset frame through the policy's preprocessor, repeated ``copies`` times along the batch."""
+    import torch
+
+    batch = {k: (v.unsqueeze(0) if isinstance(v, torch.Tensor) else [v]) for k, v in item.items()}
+    batch = actor.preprocessor(batch)
+    return {
+        k: (v.repeat_interleave(copies, 0) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()
+    }
 
 
 def open_loop_report(
@@ -53,21 +107,11 @@ def open_loop_report(
     device: str = "cpu",
 ) -> OpenLoopReport:
     import torch
-    from lerobot.datasets.factory import resolve_delta_timestamps
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
     from lerobot_torl.data import schema
-    from lerobot_torl.data.processor_steps import register_training_dataset
-    from lerobot_torl.eval.actors import LeRobotPolicyActor
 
-    actor = LeRobotPolicyActor(policy_path, task_description="", device=device, name="open-loop")
+    actor, dataset = _load(policy_path, dataset_root, device)
     policy = actor.policy
-    root = Path(dataset_root)
-    meta = LeRobotDatasetMetadata("local/open_loop", root=root)
-    register_training_dataset(root, meta.fps)  # the wrench windows of these frames come from this dataset
-    dataset = LeRobotDataset(
-        "local/open_loop", root=root, delta_timestamps=resolve_delta_timestamps(policy.config, meta)
-    )
     rng = np.random.default_rng(seed)
     picks = rng.choice(len(dataset), size=min(frames, len(dataset)), replace=False)
     steps = policy.config.n_action_steps
@@ -75,15 +119,11 @@ def open_loop_report(
     generator = torch.Generator().manual_seed(seed)
     for index in picks:
         item = dataset[int(index)]
-        batch = {k: (v.unsqueeze(0) if isinstance(v, torch.Tensor) else [v]) for k, v in item.items()}
-        batch = actor.preprocessor(batch)
         demo = item["action"].numpy()  # (H, 7) absolute targets
         valid = ~item["action_is_pad"].numpy()
         state = item[schema.STATE].numpy().reshape(-1)
         # All draws in one query: the frame repeated along the batch, one noise per row (one prefix pass).
-        repeated = {
-            k: (v.repeat_interleave(draws, 0) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()
-        }
+        repeated = _preprocessed(actor, item, draws)
         noise = torch.randn(
             (draws, policy.config.chunk_size, policy.config.max_action_dim), generator=generator
         )
@@ -97,3 +137,60 @@ def open_loop_report(
         gap.append(np.abs(demo[0] - state))
     med = lambda rows: np.median(np.stack(rows), axis=0)  # noqa: E731
     return OpenLoopReport(len(picks), draws, med(first), med(chunk), med(spread), med(gap))
+
+
+def wrench_effect_report(
+    policy_path: str | Path,
+    dataset_root: str | Path,
+    frames: int = 64,
+    seed: int = 0,
+    device: str = "cpu",
+) -> WrenchEffectReport:
+    """How far the frame's wrench moves the chunk, against the noise draw and the demonstration.
+
+    On training frames where a fingertip is in contact (normal force above the policy's
+    ``contact_force_threshold``), the chunk with the frame's own wrench window is compared with the chunk for the
+    same image, prompt and noise but the wrench of the episode's first frame (the sensor in free air) and a flat
+    history. A wrench path the policy uses moves the chunk by a share of the demonstrated motion; one it ignores
+    moves it by far less than a change of noise draw does.
+    """
+    import torch
+
+    from lerobot_torl.data import schema
+    from lerobot_torl.data.io import load_wrench_table
+    from lerobot_torl.data.processor_steps import WRENCH_HISTORY
+
+    actor, dataset = _load(policy_path, dataset_root, device)
+    policy = actor.policy
+    if not policy.config.uses_wrench:
+        raise ValueError(f"{policy_path}: fusion={policy.config.fusion} reads no wrench")
+    table = load_wrench_table(dataset_root)  # raw N / N·m, one row per frame, sorted by index
+    pad_force = table[schema.WRENCH][:, list(schema.PAD_NORMAL_INDICES)].max(1)
+    in_contact = table["index"][pad_force > policy.config.contact_force_threshold]
+    if len(in_contact) == 0:
+        raise ValueError(f"{dataset_root}: no frame has a fingertip normal force above the contact threshold")
+    rng = np.random.default_rng(seed)
+    picks = rng.choice(in_contact, size=min(frames, len(in_contact)), replace=False)
+    episode_start = np.asarray(dataset.meta.episodes["dataset_from_index"])
+    steps = policy.config.n_action_steps
+    shape = (1, policy.config.chunk_size, policy.config.max_action_dim)
+    generator = torch.Generator().manual_seed(seed)
+    wrench_effect, noise_effect, motion = [], [], []
+    for index in picks:
+        item = dataset[int(index)]
+        state = item[schema.STATE].numpy().reshape(-1)
+        demo = item["action"].numpy()[:steps]
+        own = _preprocessed(actor, item, 2)
+        free_air = dict(own)
+        start = int(episode_start[int(item["episode_index"])])
+        free_air[schema.WRENCH] = _preprocessed(actor, dataset[start], 2)[schema.WRENCH]
+        if WRENCH_HISTORY in own:  # the centred history of a constant signal
+            free_air[WRENCH_HISTORY] = torch.zeros_like(own[WRENCH_HISTORY])
+        noise = torch.randn((2, *shape[1:]), generator=generator).to(device)
+        with_own = policy.reference_query(own, noise=noise).actions_absolute.cpu().numpy()[:, :steps]
+        with_free = policy.reference_query(free_air, noise=noise).actions_absolute.cpu().numpy()[:, :steps]
+        wrench_effect.append(np.abs(with_own[0] - with_free[0]).mean(0))
+        noise_effect.append(np.abs(with_own[0] - with_own[1]).mean(0))
+        motion.append(np.abs(demo - state).mean(0))
+    med = lambda rows: np.median(np.stack(rows), axis=0)  # noqa: E731
+    return WrenchEffectReport(len(picks), steps, med(wrench_effect), med(noise_effect), med(motion))

@@ -32,3 +32,30 @@ def test_open_loop_report_measures_the_policy_against_the_demonstrations(synthet
     # An untrained policy samples different chunks for different noise draws.
     assert report.spread.max() > 0
     assert "expert command - state" in report.table()
+
+
+def test_wrench_effect_is_zero_for_a_fresh_wrench_path_and_not_once_it_is_trained(
+    synthetic_dataset, tmp_path
+):
+    """The freshly built wrench path is exactly the backbone, so the frame's wrench cannot move the chunk; once
+    the bypass is open it does, by an amount measured on frames in contact."""
+    from lerobot_torl.eval.open_loop import wrench_effect_report
+
+    torch.manual_seed(0)
+    policy, pre, post, _ = build_small(synthetic_dataset, wrench_injection="expert_input")
+    for part in (policy, pre, post):
+        part.save_pretrained(tmp_path / "fresh")
+    fresh = wrench_effect_report(tmp_path / "fresh", synthetic_dataset, frames=4, seed=1)
+    assert fresh.frames == 4
+    np.testing.assert_array_equal(fresh.wrench_effect, np.zeros(7))
+    assert fresh.noise_effect.max() > 0 and fresh.demo_motion.max() > 0
+
+    with torch.no_grad():
+        policy.guidance.alpha.fill_(
+            1.0
+        )  # opens the bypass P^H_tac(z_tac), the direct path of the wrench token
+    for part in (policy, pre, post):
+        part.save_pretrained(tmp_path / "wired")
+    wired = wrench_effect_report(tmp_path / "wired", synthetic_dataset, frames=4, seed=1)
+    assert wired.wrench_effect.max() > 1e-4
+    assert "frame's wrench vs free-air wrench" in wired.table()

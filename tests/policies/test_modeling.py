@@ -146,11 +146,17 @@ def test_per_horizon_delta_scale_divides_step_h_by_its_own_std_and_survives_save
     torch.testing.assert_close(loaded.delta_unit, policy.delta_unit)
 
 
-@pytest.mark.parametrize("fusion", ["torl", "ta_vla", "forcevla"])
-def test_freshly_built_wrench_path_leaves_the_backbone_exactly_unchanged(fusion, synthetic_dataset):
+@pytest.mark.parametrize(
+    "fusion, injection",
+    [("torl", "velocity"), ("torl", "expert_input"), ("ta_vla", "expert_input"), ("forcevla", "velocity")],
+)
+def test_freshly_built_wrench_path_leaves_the_backbone_exactly_unchanged(
+    fusion, injection, synthetic_dataset
+):
     """Step 0 is exactly the backbone (zero-init Pi_tac / TA-VLA projection, alpha = 0): with pi0.5 weights, pi0.5."""
     torch.manual_seed(1)
-    policy, pre, _, _ = build_small(synthetic_dataset, fusion=fusion)
+    policy, pre, _, _ = build_small(synthetic_dataset, fusion=fusion, wrench_injection=injection)
+    assert policy.config.wrench_injection_effective == injection
     batch = pre(training_batch(synthetic_dataset, policy, (2, 31)))
     policy.eval()
     x = policy.joint_target(batch)
@@ -185,8 +191,51 @@ def test_freshly_built_wrench_path_leaves_the_backbone_exactly_unchanged(fusion,
     assert not torch.allclose(policy.reference_query(batch, noise=sample_noise).actions, query.actions)
 
 
+def _velocity_shift_from_guidance(policy, batch, x_t, time, guidance):
+    """v(x_s, s; G) - v(x_s, s; 0) through the injection the config names (one denoise step, one prefix pass)."""
+    prefix, valid, cache = policy.prefix_features(batch)
+    plain = policy.model.denoise_step(prefix_pad_masks=valid, past_key_values=cache, x_t=x_t, timestep=time)
+    if policy.config.wrench_injection_effective == "velocity":
+        return policy._as_velocity(guidance)
+    with policy.model.expert_input_guidance(guidance):
+        guided = policy.model.denoise_step(
+            prefix_pad_masks=valid, past_key_values=cache, x_t=x_t, timestep=time
+        )
+    return guided - plain
+
+
+def test_expert_input_guidance_acts_through_the_noisy_chunk_and_time(synthetic_dataset):
+    """The paper-literal G_t shifts the velocity by the same amount whatever x_s and s; on the expert's input
+    tokens its effect depends on both (the expert's layers combine them), and it still reaches the velocity."""
+    torch.manual_seed(2)
+    policy, pre, _, _ = build_small(synthetic_dataset, fusion="torl", wrench_injection="expert_input")
+    policy.eval()
+    batch = pre(training_batch(synthetic_dataset, policy, (3, 40)))
+    shape = (2, policy.config.chunk_size, policy.config.max_action_dim)
+    guidance = torch.randn(2, policy.config.chunk_size, policy.model.expert_width)
+    with torch.no_grad():
+        early = _velocity_shift_from_guidance(
+            policy, batch, torch.randn(shape), torch.tensor([0.9, 0.9]), guidance
+        )
+        late = _velocity_shift_from_guidance(
+            policy, batch, torch.randn(shape), torch.tensor([0.2, 0.2]), guidance
+        )
+    assert early.abs().mean() > 1e-3
+    assert not torch.allclose(early, late, atol=1e-4)
+    policy.config.wrench_injection = "velocity"
+    with torch.no_grad():
+        early = _velocity_shift_from_guidance(
+            policy, batch, torch.randn(shape), torch.tensor([0.9, 0.9]), guidance
+        )
+        late = _velocity_shift_from_guidance(
+            policy, batch, torch.randn(shape), torch.tensor([0.2, 0.2]), guidance
+        )
+    torch.testing.assert_close(early, late)
+
+
 VARIANTS = {
     "torl": {"fusion": "torl"},
+    "torl_expert_input": {"fusion": "torl", "wrench_injection": "expert_input"},
     "torl_no_history": {"fusion": "torl", "use_history_token": False},
     "torl_no_future_wrench": {"fusion": "torl", "predict_future_wrench": False},
     "torl_no_moe": {"fusion": "torl", "use_moe": False},
@@ -219,14 +268,22 @@ def test_variant_trains_with_every_parameter_used(variant, synthetic_dataset):
     has = lambda part: any(part in n for n in names)  # noqa: E731
     assert has("guidance.") == (variant != "none")
     assert has("guidance.moe.router") == (
-        variant in ("torl", "torl_no_history", "torl_no_future_wrench", "torl_no_bypass", "forcevla")
+        variant
+        in (
+            "torl",
+            "torl_expert_input",
+            "torl_no_history",
+            "torl_no_future_wrench",
+            "torl_no_bypass",
+            "forcevla",
+        )
     )
     assert has("guidance.alpha") == (
-        variant in ("torl", "torl_no_history", "torl_no_future_wrench", "torl_no_moe")
+        variant in ("torl", "torl_expert_input", "torl_no_history", "torl_no_future_wrench", "torl_no_moe")
     )
     assert has("guidance.fusion.") == (variant not in ("ta_vla", "none"))
     assert ("wrench_loss" in info) == (
-        variant in ("torl", "torl_no_history", "torl_no_moe", "torl_no_bypass", "ta_vla")
+        variant in ("torl", "torl_expert_input", "torl_no_history", "torl_no_moe", "torl_no_bypass", "ta_vla")
     )
     if variant != "none":
         encoder_in = policy.guidance.encoder.net[0].in_features
@@ -339,6 +396,8 @@ def test_bad_config_names_the_flag():
         TorlReferenceConfig(use_relative_actions=True)
     with pytest.raises(ConfigError, match="--policy.tokenizer"):
         TorlReferenceConfig(tokenizer="gpt2")
+    with pytest.raises(ConfigError, match="--policy.wrench_injection='input'"):
+        TorlReferenceConfig(wrench_injection="input")
 
 
 def test_validate_features_keeps_only_policy_inputs(synthetic_dataset):

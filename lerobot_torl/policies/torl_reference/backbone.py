@@ -4,12 +4,17 @@
 ``small`` is the same classes (``PaliGemmaWithExpertModel`` methods, ``PaliGemmaForConditionalGenerationWithPiGemma``,
 ``PiGemmaForCausalLM``, ``embed_prefix``/``embed_suffix``/``denoise_step``/``sample_actions``) with tiny Hugging Face
 configs constructed here directly, because LeRobot hard-codes the pi05 sizes inside the two ``__init__``s.
+The one addition to LeRobot's methods: ``embed_suffix`` adds an expert-input guidance when one is set with
+``expert_input_guidance`` (``--policy.wrench_injection=expert_input``), so LeRobot's ``denoise_step``, sampler and
+KV cache run unchanged.
 """
 
 from __future__ import annotations
 
 import logging
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -128,6 +133,25 @@ class TorlBackbone(PI05Pytorch):
             self.paligemma_with_expert.gemma_expert.lm_head,
         ):
             head.weight.requires_grad_(False)
+        self._expert_input_guidance: torch.Tensor | None = None
+
+    def embed_suffix(self, noisy_actions, timestep):
+        """LeRobot's ``embed_suffix``, plus the guidance (B, H, d_ae) on the action tokens while one is set."""
+        embs, pad_masks, att_masks, adarms_cond = super().embed_suffix(noisy_actions, timestep)
+        if self._expert_input_guidance is not None:
+            embs = embs + self._expert_input_guidance.to(embs.dtype)
+        return embs, pad_masks, att_masks, adarms_cond
+
+    @contextmanager
+    def expert_input_guidance(self, guidance: torch.Tensor) -> Iterator[None]:
+        """Every ``embed_suffix`` inside the block adds ``guidance`` to the expert's input tokens."""
+        if self._expert_input_guidance is not None:
+            raise RuntimeError("expert_input_guidance blocks do not nest")
+        self._expert_input_guidance = guidance
+        try:
+            yield
+        finally:
+            self._expert_input_guidance = None
 
     def _init_small(self, config: TorlReferenceConfig) -> None:
         nn.Module.__init__(self)

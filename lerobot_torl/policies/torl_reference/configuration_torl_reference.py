@@ -27,6 +27,7 @@ BACKBONES = ("pi05", "small")
 FUSIONS = ("torl", "ta_vla", "forcevla", "none")
 TOKENIZERS = ("paligemma", "torl_offline")
 DELTA_SCALES = ("action", "per_horizon")
+WRENCH_INJECTIONS = ("velocity", "expert_input")
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 # Prompt length in tokens when --policy.tokenizer_max_length is not given. pi0.5's prompt is
 # "Task: <task>, State: <7 bins>;\nAction: "; a state outside the normalised [-1, 1] (QUANTILES leaves 1 % on each
@@ -85,6 +86,13 @@ class TorlReferenceConfig(PI05Config):
     wrench_history_window_s: float = HISTORY_WINDOW_S
     control_fps: float = float(FPS)  # rate of select_action calls; the deployment history buffer assumes it
     wrench_dim: int = WRENCH_DIM
+    # Where G_t (B, H, d_ae) enters the action expert (docs/reference.md "Where the guidance enters").
+    # "velocity": the paper-literal form, added to the expert's final states before the joint head,
+    #   v = W_out (S + G): a per-horizon velocity offset that depends on neither the noisy chunk nor the flow time.
+    # "expert_input": added to the expert's input tokens, action_in_proj(x_s) + G, so every expert layer attends
+    #   to it together with x_s and the time; a deviation with its own ablation row. Read by torl and forcevla;
+    #   ta_vla always injects on the expert side, as TA-VLA does.
+    wrench_injection: str = "velocity"
     lambda_w: float = 0.3  # weight of the future-wrench part of the flow-matching loss
     wrench_encoder_hidden: int = 256
     fusion_num_heads: int = 8
@@ -172,6 +180,7 @@ class TorlReferenceConfig(PI05Config):
         _check_choice("backbone", self.backbone, BACKBONES)
         _check_choice("fusion", self.fusion, FUSIONS)
         _check_choice("delta_scale", self.delta_scale, DELTA_SCALES)
+        _check_choice("wrench_injection", self.wrench_injection, WRENCH_INJECTIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
         if self.use_relative_actions:
             raise ConfigError(
@@ -215,6 +224,15 @@ class TorlReferenceConfig(PI05Config):
     @property
     def bypass_effective(self) -> bool:
         return {"torl": self.use_bypass, "ta_vla": False, "forcevla": False, "none": False}[self.fusion]
+
+    @property
+    def wrench_injection_effective(self) -> str | None:
+        """Where G_t enters the expert (``None`` for fusion=none, which has no G_t)."""
+        return {
+            "torl": self.wrench_injection,
+            "ta_vla": "expert_input",
+            "forcevla": self.wrench_injection,
+        }.get(self.fusion)
 
     @property
     def late_fusion_effective(self) -> bool:

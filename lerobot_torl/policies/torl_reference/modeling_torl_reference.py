@@ -7,10 +7,12 @@ What is LeRobot's and what is ours:
 - Ours: the wrench guidance G_t (``wrench_modules.WrenchGuidance``), the joint action+wrench flow variable,
   delta-chunk actions, the masked loss with lambda_w, strict pi0.5 weight loading, ``reference_query``.
 
-Where the guidance enters [a decision where the paper is silent, docs/reference.md]: S is the action expert's final (normed) hidden states and
-G_t is added before the joint head: v = action_out_proj(S + G_t). Since the head is linear this equals
-``denoise_step(...) + G_t W_out^T``, so LeRobot's sampler and KV cache run unchanged and G_t (which depends
-on the observation only) is computed once per query.
+Where the guidance enters [a decision where the paper is silent, docs/reference.md]: with the paper-literal
+``wrench_injection=velocity``, S is the action expert's final (normed) hidden states and G_t is added before the
+joint head: v = action_out_proj(S + G_t). Since the head is linear this equals ``denoise_step(...) + G_t W_out^T``,
+so LeRobot's sampler and KV cache run unchanged and G_t (which depends on the observation only) is computed once
+per query. ``wrench_injection=expert_input`` adds G_t to the expert's input tokens instead (``TorlBackbone.embed_suffix``),
+so the expert's layers combine it with the noisy chunk and the flow time; it too is computed once per query.
 
 The joint variable lives in pi0.5's padded 32-dim action slot: dims 0..6 = delta action chunk (normalised),
 dims 7..18 = future wrench residuals (w_{t+k} - w_t) / std. The pi0.5 ``action_in_proj``/``action_out_proj``
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import builtins
 import logging
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,14 +164,16 @@ class TorlReferencePolicy(PI05Policy):
     def _freeze_unread_prefix_tail(self) -> None:
         """Freeze the VLM weights whose output nothing reads when P_t is not fused.
 
-        The action expert reads only the prefix keys/values of each layer, so the last VLM layer's attention
-        output projection, MLP, post-attention norm and the final norm never receive a gradient in pi0.5
-        (LeRobot runs DDP with find_unused_parameters=True for this). Freezing them changes nothing in
-        training (AdamW skips grad-less parameters) and leaves no unused trainable parameter.
+        The action expert reads only the prefix keys/values of each layer, so the last VLM layer's query and
+        attention output projections, MLP, post-attention norm and the final norm never change the loss in pi0.5
+        (LeRobot runs DDP with find_unused_parameters=True for this; the joint pass gives the query projection a
+        zero gradient, the prefix-then-suffix pass of ``wrench_injection=expert_input`` none). Freezing them
+        changes no output and leaves no unused trainable parameter.
         """
         language_model = self.model.paligemma_with_expert.paligemma.model.language_model
         last = language_model.layers[-1]
-        for module in (last.self_attn.o_proj, last.mlp, last.post_attention_layernorm, language_model.norm):
+        unread = (last.self_attn.q_proj, last.self_attn.o_proj, last.mlp, last.post_attention_layernorm)
+        for module in (*unread, language_model.norm):
             for p in module.parameters():
                 p.requires_grad_(False)
 
@@ -287,14 +292,15 @@ class TorlReferencePolicy(PI05Policy):
             )
         return history.to(device)
 
-    def _guidance_velocity(
-        self, prefix: Tensor, prefix_valid: Tensor, batch
-    ) -> tuple[Tensor | None, Tensor | None]:
-        """(G_t W_out^T padded to max_action_dim, z_tac) or (None, None) for fusion=none."""
+    def _guidance(self, prefix: Tensor, prefix_valid: Tensor, batch) -> tuple[Tensor | None, Tensor | None]:
+        """(G_t (B, H, d_ae), z_tac (B, 1, d_vl)) or (None, None) for fusion=none."""
         if self.guidance is None:
             return None, None
-        guidance, z_tac = self.guidance(prefix.float(), prefix_valid, self.wrench_window(batch))
-        return F.linear(guidance, self.model.action_out_proj.weight.float()), z_tac
+        return self.guidance(prefix.float(), prefix_valid, self.wrench_window(batch))
+
+    def _as_velocity(self, guidance: Tensor) -> Tensor:
+        """G_t W_out^T padded to max_action_dim: the velocity offset of ``wrench_injection=velocity``."""
+        return F.linear(guidance, self.model.action_out_proj.weight.float())
 
     # --- training ---------------------------------------------------------------------------------------
 
@@ -317,11 +323,13 @@ class TorlReferencePolicy(PI05Policy):
 
     def flow_losses(self, batch, x: Tensor, noise: Tensor, time: Tensor) -> Tensor:
         """Per-element squared error (B, H, max_action_dim) of the velocity at x_s = s*noise + (1-s)*x."""
-        images, img_masks = self._preprocess_images(batch)
-        tokens, masks = batch[OBS_LANGUAGE_TOKENS], batch[OBS_LANGUAGE_ATTENTION_MASK]
         s = time[:, None, None]
         x_t = s * noise + (1 - s) * x
         u_t = noise - x
+        if self.config.wrench_injection_effective == "expert_input":
+            return F.mse_loss(u_t, self._expert_input_velocity(batch, x_t, time), reduction="none")
+        images, img_masks = self._preprocess_images(batch)
+        tokens, masks = batch[OBS_LANGUAGE_TOKENS], batch[OBS_LANGUAGE_ATTENTION_MASK]
         model = self.model
         prefix_embs, prefix_pad, prefix_att = model.embed_prefix(images, img_masks, tokens, masks)
         suffix_embs, suffix_pad, suffix_att, adarms_cond = model.embed_suffix(x_t, time)
@@ -352,10 +360,20 @@ class TorlReferencePolicy(PI05Policy):
             joint_pass, prefix_embs, suffix_embs, att_4d, position_ids, adarms_cond
         )
         v_t = model.action_out_proj(suffix_out[:, -self.config.chunk_size :].to(torch.float32))
-        guidance_v, _ = self._guidance_velocity(prefix_out, prefix_pad, batch)
-        if guidance_v is not None:
-            v_t = v_t + guidance_v
+        guidance, _ = self._guidance(prefix_out, prefix_pad, batch)
+        if guidance is not None:
+            v_t = v_t + self._as_velocity(guidance)
         return F.mse_loss(u_t, v_t, reduction="none")
+
+    def _expert_input_velocity(self, batch, x_t: Tensor, time: Tensor) -> Tensor:
+        """v(x_s, s) with G_t on the expert's input tokens: the prefix pass first (G_t reads its output), then
+        LeRobot's ``denoise_step`` over the prefix KV cache, as at inference (the same attention as the joint pass)."""
+        prefix, valid, past_key_values = self.prefix_features(batch)
+        guidance, _ = self._guidance(prefix, valid, batch)
+        with self.model.expert_input_guidance(guidance):
+            return self.model.denoise_step(
+                prefix_pad_masks=valid, past_key_values=past_key_values, x_t=x_t, timestep=time
+            )
 
     def forward(
         self,
@@ -427,7 +445,12 @@ class TorlReferencePolicy(PI05Policy):
         """
         self.eval()
         prefix, valid, past_key_values = self.prefix_features(batch)
-        guidance_v, z_tac = self._guidance_velocity(prefix, valid, batch)
+        guidance, z_tac = self._guidance(prefix, valid, batch)
+        injection = self.config.wrench_injection_effective
+        guidance_v = self._as_velocity(guidance) if injection == "velocity" else None
+        on_expert_input = (
+            self.model.expert_input_guidance(guidance) if injection == "expert_input" else nullcontext()
+        )
         bsize = prefix.shape[0]
         if noise is None:
             noise = self.model.sample_noise(
@@ -441,16 +464,17 @@ class TorlReferencePolicy(PI05Policy):
             )
             return v_t if guidance_v is None else v_t + guidance_v
 
-        x = euler_integrate(
-            velocity,
-            noise,
-            self.config.num_inference_steps,
-            rtc_processor=self.rtc_processor,
-            rtc_enabled=self._rtc_enabled(),
-            inference_delay=rtc_kwargs.get("inference_delay"),
-            prev_chunk_left_over=rtc_kwargs.get("prev_chunk_left_over"),
-            execution_horizon=rtc_kwargs.get("execution_horizon"),
-        )
+        with on_expert_input:
+            x = euler_integrate(
+                velocity,
+                noise,
+                self.config.num_inference_steps,
+                rtc_processor=self.rtc_processor,
+                rtc_enabled=self._rtc_enabled(),
+                inference_delay=rtc_kwargs.get("inference_delay"),
+                prev_chunk_left_over=rtc_kwargs.get("prev_chunk_left_over"),
+                execution_horizon=rtc_kwargs.get("execution_horizon"),
+            )
         state = batch[OBS_STATE].float()
         actions, actions_abs = self.from_delta(x[..., :STATE_DIM], state)
         residual_n = residual = future = None
