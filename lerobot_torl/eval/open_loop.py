@@ -173,7 +173,7 @@ def wrench_effect_report(
     picks = rng.choice(in_contact, size=min(frames, len(in_contact)), replace=False)
     episode_start = np.asarray(dataset.meta.episodes["dataset_from_index"])
     steps = policy.config.n_action_steps
-    shape = (1, policy.config.chunk_size, policy.config.max_action_dim)
+    shape = (2, policy.config.chunk_size, policy.config.max_action_dim)  # own-wrench draw 0 and 1
     generator = torch.Generator().manual_seed(seed)
     wrench_effect, noise_effect, motion = [], [], []
     for index in picks:
@@ -186,7 +186,7 @@ def wrench_effect_report(
         free_air[schema.WRENCH] = _preprocessed(actor, dataset[start], 2)[schema.WRENCH]
         if WRENCH_HISTORY in own:  # the centred history of a constant signal
             free_air[WRENCH_HISTORY] = torch.zeros_like(own[WRENCH_HISTORY])
-        noise = torch.randn((2, *shape[1:]), generator=generator).to(device)
+        noise = torch.randn(shape, generator=generator).to(device)
         with_own = policy.reference_query(own, noise=noise).actions_absolute.cpu().numpy()[:, :steps]
         with_free = policy.reference_query(free_air, noise=noise).actions_absolute.cpu().numpy()[:, :steps]
         wrench_effect.append(np.abs(with_own[0] - with_free[0]).mean(0))

@@ -50,10 +50,9 @@ def test_wrench_effect_is_zero_for_a_fresh_wrench_path_and_not_once_it_is_traine
     np.testing.assert_array_equal(fresh.wrench_effect, np.zeros(7))
     assert fresh.noise_effect.max() > 0 and fresh.demo_motion.max() > 0
 
+    # Open the bypass P^H_tac(z_tac), the direct path of the wrench token.
     with torch.no_grad():
-        policy.guidance.alpha.fill_(
-            1.0
-        )  # opens the bypass P^H_tac(z_tac), the direct path of the wrench token
+        policy.guidance.alpha.fill_(1.0)
     for part in (policy, pre, post):
         part.save_pretrained(tmp_path / "wired")
     wired = wrench_effect_report(tmp_path / "wired", synthetic_dataset, frames=4, seed=1)

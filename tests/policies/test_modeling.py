@@ -193,10 +193,10 @@ def test_freshly_built_wrench_path_leaves_the_backbone_exactly_unchanged(
 
 def _velocity_shift_from_guidance(policy, batch, x_t, time, guidance):
     """v(x_s, s; G) - v(x_s, s; 0) through the injection the config names (one denoise step, one prefix pass)."""
-    prefix, valid, cache = policy.prefix_features(batch)
-    plain = policy.model.denoise_step(prefix_pad_masks=valid, past_key_values=cache, x_t=x_t, timestep=time)
     if policy.config.wrench_injection_effective == "velocity":
         return policy._as_velocity(guidance)
+    prefix, valid, cache = policy.prefix_features(batch)
+    plain = policy.model.denoise_step(prefix_pad_masks=valid, past_key_values=cache, x_t=x_t, timestep=time)
     with policy.model.expert_input_guidance(guidance):
         guided = policy.model.denoise_step(
             prefix_pad_masks=valid, past_key_values=cache, x_t=x_t, timestep=time
@@ -213,23 +213,21 @@ def test_expert_input_guidance_acts_through_the_noisy_chunk_and_time(synthetic_d
     batch = pre(training_batch(synthetic_dataset, policy, (3, 40)))
     shape = (2, policy.config.chunk_size, policy.config.max_action_dim)
     guidance = torch.randn(2, policy.config.chunk_size, policy.model.expert_width)
-    with torch.no_grad():
-        early = _velocity_shift_from_guidance(
-            policy, batch, torch.randn(shape), torch.tensor([0.9, 0.9]), guidance
-        )
-        late = _velocity_shift_from_guidance(
-            policy, batch, torch.randn(shape), torch.tensor([0.2, 0.2]), guidance
-        )
+
+    def early_and_late():
+        with torch.no_grad():
+            return [
+                _velocity_shift_from_guidance(
+                    policy, batch, torch.randn(shape), torch.tensor([s, s]), guidance
+                )
+                for s in (0.9, 0.2)
+            ]
+
+    early, late = early_and_late()
     assert early.abs().mean() > 1e-3
     assert not torch.allclose(early, late, atol=1e-4)
     policy.config.wrench_injection = "velocity"
-    with torch.no_grad():
-        early = _velocity_shift_from_guidance(
-            policy, batch, torch.randn(shape), torch.tensor([0.9, 0.9]), guidance
-        )
-        late = _velocity_shift_from_guidance(
-            policy, batch, torch.randn(shape), torch.tensor([0.2, 0.2]), guidance
-        )
+    early, late = early_and_late()
     torch.testing.assert_close(early, late)
 
 
