@@ -22,6 +22,7 @@ CAMERAS = ("global", "fisheye", "wrist")
 JOINT_NAMES = tuple(f"joint_{i}.pos" for i in range(1, 7))
 STATE_NAMES = JOINT_NAMES + ("gripper.pos",)  # radians x6, metres of gripper opening
 ACTION_NAMES = STATE_NAMES  # absolute joint/gripper targets, same names and units as the state
+GRIPPER_INDEX = STATE_NAMES.index("gripper.pos")
 PADS = ("left", "right")
 WRENCH_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
 WRENCH_NAMES = tuple(f"{pad}.{axis}" for pad in PADS for axis in WRENCH_AXES)

@@ -587,6 +587,57 @@ def test_contact_replanning_flags_are_checked():
         TorlReferenceConfig(backbone="small", tokenizer="torl_offline", contact_force_threshold=0.0)
 
 
+def test_squeeze_loss_weight_scales_only_touching_frames_whose_gripper_still_closes(
+    small_policy_bundle, synthetic_dataset
+):
+    from lerobot.utils.constants import ACTION
+
+    from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
+    from lerobot_torl.policies.torl_reference.modeling_torl_reference import SQUEEZE_CLOSING_M
+
+    policy, pre, _, _ = small_policy_bundle
+    batch = pre(training_batch(synthetic_dataset, policy))
+    ahead, horizon = policy.config.n_action_steps, policy.config.chunk_size
+    step = np.arange(horizon)
+    closes = 0.05 - 5 * SQUEEZE_CLOSING_M * np.minimum(step, ahead) / ahead  # by 5x the threshold within K
+    gripper_m = np.stack(
+        [
+            closes,  # touching and closing: a squeeze frame
+            np.full(horizon, 0.05),  # touching, holding its width
+            closes,  # closing in free air
+            0.05 - 5 * SQUEEZE_CLOSING_M * (step > ahead),  # touching, closes only after the K executed steps
+        ]
+    )
+    pad_n = np.array([2.0, 2.0, 0.0, 2.0]) * policy.config.contact_force_threshold
+    g = schema.GRIPPER_INDEX
+    batch[ACTION][..., g] = (torch.tensor(gripper_m, dtype=torch.float32) - policy.action_offset[g]) / (
+        policy.action_scale[g]
+    )
+    for i in schema.PAD_NORMAL_INDICES:
+        batch[schema.WRENCH][:, i] = (torch.tensor(pad_n, dtype=torch.float32) - policy.wrench_offset[i]) / (
+            policy.wrench_scale[i]
+        )
+    assert policy.squeeze_frames(batch).tolist() == [True, False, False, False]
+
+    x = policy.joint_target(batch)
+    noise, time = torch.randn(x.shape, generator=torch.Generator().manual_seed(0)), torch.full((4,), 0.4)
+    try:
+        plain, _ = policy.forward(batch, reduction="none", noise=noise, time=time)
+        policy.config.squeeze_loss_weight = 4.0
+        weighted, info = policy.forward(batch, reduction="none", noise=noise, time=time)
+        torch.testing.assert_close(weighted, plain * torch.tensor([4.0, 1.0, 1.0, 1.0]))
+        assert info["squeeze_share"] == 0.25
+    finally:
+        policy.config.squeeze_loss_weight = 1.0
+    blind, blind_pre, _, _ = build_small(synthetic_dataset, fusion="none", squeeze_loss_weight=4.0)
+    blind_batch = blind_pre(training_batch(synthetic_dataset, blind))
+    del blind_batch[schema.WRENCH]
+    with pytest.raises(KeyError, match="--policy.squeeze_loss_weight"):
+        blind.forward(blind_batch)
+    with pytest.raises(ConfigError, match="--policy.squeeze_loss_weight"):
+        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", squeeze_loss_weight=0.0)
+
+
 def test_temporal_ensembling_executes_the_weighted_mean_of_every_queued_prediction(
     small_policy_bundle, synthetic_dataset
 ):

@@ -94,6 +94,11 @@ class TorlReferenceConfig(PI05Config):
     #   ta_vla always injects on the expert side, as TA-VLA does.
     wrench_injection: str = "velocity"
     lambda_w: float = 0.3  # weight of the future-wrench part of the flow-matching loss
+    # Weight of a training sample's loss when it is a squeeze frame: a fingertip touches (normal force above
+    # contact_force_threshold) while the demonstrated gripper command is still closing over the chunk's first
+    # n_action_steps steps, i.e. the frames whose action the wrench decides (2-4 % of a grasp dataset,
+    # docs/reference.md). 1.0: every frame alike (the paper). A deviation measured on the ladder; needs the wrench.
+    squeeze_loss_weight: float = 1.0
     wrench_encoder_hidden: int = 256
     fusion_num_heads: int = 8
     num_experts: int = 4  # M
@@ -166,6 +171,7 @@ class TorlReferenceConfig(PI05Config):
                 "it touch)"
             )
         check_range("--policy.contact_force_threshold", self.contact_force_threshold, 0.0, low_open=True)
+        check_range("--policy.squeeze_loss_weight", self.squeeze_loss_weight, 0.0, low_open=True)
         if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
             raise ConfigError(
                 f"--policy.temporal_ensemble_coeff={self.temporal_ensemble_coeff} samples a chunk every step and "

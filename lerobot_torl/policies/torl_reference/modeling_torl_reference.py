@@ -45,7 +45,7 @@ from lerobot_torl.data.processor_steps import (
     WRENCH_HISTORY,
     register_training_dataset,
 )
-from lerobot_torl.data.schema import PAD_NORMAL_INDICES
+from lerobot_torl.data.schema import GRIPPER_INDEX, PAD_NORMAL_INDICES
 from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history
 
 from .backbone import TorlBackbone, load_pretrained_backbone
@@ -54,6 +54,10 @@ from .processor_torl_reference import check_dataset_fps  # also registers torl_t
 from .wrench_modules import WrenchGuidance
 
 logger = logging.getLogger(__name__)
+
+# How far (m) the demonstrated gripper command must close over the chunk's first n_action_steps for a touching
+# frame to count as a squeeze frame: just below one step of the scripted expert's slowest closing (0.5 mm).
+SQUEEZE_CLOSING_M = 4e-4
 
 
 @dataclass
@@ -406,12 +410,34 @@ class TorlReferencePolicy(PI05Policy):
             )
             per_sample = per_sample + self.config.lambda_w * wrench_loss
             loss_dict["wrench_loss"] = wrench_loss.mean().item()
+        if self.config.squeeze_loss_weight != 1.0:
+            squeeze = self.squeeze_frames(batch)
+            per_sample = per_sample * torch.where(squeeze, self.config.squeeze_loss_weight, 1.0)
+            loss_dict["squeeze_share"] = squeeze.float().mean().item()
         if self.guidance is not None and self.guidance.alpha is not None:
             loss_dict["bypass_alpha"] = self.guidance.alpha.item()
         loss_dict["loss"] = per_sample.mean().item()
         if reduction == "none":
             return per_sample, loss_dict
         return per_sample.mean(), loss_dict
+
+    def squeeze_frames(self, batch: dict[str, Tensor]) -> Tensor:
+        """(B,) True where a fingertip touches and the demonstrated gripper command still closes by more than
+        ``SQUEEZE_CLOSING_M`` over the chunk's first ``n_action_steps`` steps: the frames whose action the
+        wrench decides, weighted by ``config.squeeze_loss_weight``."""
+        if WRENCH_KEY not in batch:
+            raise KeyError(
+                f"--policy.squeeze_loss_weight={self.config.squeeze_loss_weight} finds squeeze frames by the "
+                f"fingertip wrench; the batch has no '{WRENCH_KEY}' (got {sorted(batch)})"
+            )
+        self._check_stats("action")
+        gripper = (
+            batch[ACTION][..., GRIPPER_INDEX].float() * self.action_scale[GRIPPER_INDEX]
+            + self.action_offset[GRIPPER_INDEX]
+        )
+        ahead = min(self.config.n_action_steps, gripper.shape[1] - 1)
+        closing = gripper[:, 0] - gripper[:, ahead] > SQUEEZE_CLOSING_M
+        return closing & (self.pad_normal_force(batch) > self.config.contact_force_threshold)
 
     # --- inference ---------------------------------------------------------------------------------------
 
