@@ -55,6 +55,34 @@ def sample_series(
     return values.astype(series.dtype, copy=False), pad
 
 
+# How far (m) the demonstrated gripper command must close over a chunk's executed steps for a touching frame to
+# count as a squeeze frame: just below one step of the scripted expert's slowest closing (0.5 mm).
+SQUEEZE_CLOSING_M = 4e-4
+
+
+def squeeze_frames(gripper_now, gripper_ahead, pad_normal_force, contact_force_threshold: float):
+    """True where a fingertip touches (normal force above the threshold, N) while the demonstrated gripper
+    command still closes, from ``gripper_now`` to ``gripper_ahead`` (m, the command n_action_steps later):
+    the frames whose action the wrench decides (docs/reference.md, ``--policy.squeeze_loss_weight``).
+    numpy arrays or torch tensors of one shape."""
+    return (gripper_now - gripper_ahead > SQUEEZE_CLOSING_M) & (pad_normal_force > contact_force_threshold)
+
+
+def squeeze_frames_of_table(
+    episode: np.ndarray,
+    gripper_command: np.ndarray,
+    pad_normal_force: np.ndarray,
+    n_action_steps: int,
+    contact_force_threshold: float,
+) -> np.ndarray:
+    """``squeeze_frames`` for every row of a dataset's columns (rows in episode and frame order), the command
+    ``n_action_steps`` ahead clamped at each episode's last frame, as a training chunk's padding repeats it."""
+    rows = np.arange(len(episode))
+    ends = np.r_[np.flatnonzero(episode[1:] != episode[:-1]), len(episode) - 1]  # each episode's last row
+    ahead = np.minimum(rows + n_action_steps, ends[np.searchsorted(ends, rows)])
+    return squeeze_frames(gripper_command, gripper_command[ahead], pad_normal_force, contact_force_threshold)
+
+
 def centred_history(history, current):
     """{w_{t-J+1} - w_t, ..., w_{t-1} - w_t, 0}: history (..., J, D) minus current (..., D)."""
     return history - current[..., None, :]

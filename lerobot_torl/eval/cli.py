@@ -7,6 +7,7 @@
       [--output_dir=outputs/plots]
   torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--policy.device=cuda] [--output_path=FILE.md]
   torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames=64] [--draws=4] [--wrench_effect=true]
+      [--wrench_effect_frames=contact|squeeze]
 
 ``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
 task by default, no interventions, no updates) and writes ``<output_dir>/<method>.json``; ``table`` renders
@@ -30,6 +31,7 @@ from lerobot_torl.config_errors import (
     parse_subcommand_or_exit,
 )
 from lerobot_torl.data.io import atomic_write_text
+from lerobot_torl.eval.open_loop import WRENCH_EFFECT_FRAMES
 from lerobot_torl.eval.protocol import (
     PAPER_ONLINE_ABLATIONS,
     PAPER_REFERENCE_ABLATIONS,
@@ -183,6 +185,8 @@ class OpenLoopConfig:
     seed: int = 0
     # Also measure how far the wrench moves the chunk on frames in contact (own wrench vs free air, same noise).
     wrench_effect: bool = False
+    # Which frames: "contact" (a pad above the contact threshold) or "squeeze" (and the gripper still closing).
+    wrench_effect_frames: str = "contact"
 
     def check(self) -> None:
         if not (self.policy.path and self.dataset.root):
@@ -191,6 +195,7 @@ class OpenLoopConfig:
         check_dir("--dataset.root", self.dataset.root)
         check_range("--frames", self.frames, 1)
         check_range("--draws", self.draws, 1)
+        check_choice("--wrench_effect_frames", self.wrench_effect_frames, list(WRENCH_EFFECT_FRAMES))
 
 
 def protocol_actor_factory(policy_path: str, device: str, method: str):
@@ -301,7 +306,12 @@ def run_open_loop_command(cfg: OpenLoopConfig) -> int:
         from lerobot_torl.eval.open_loop import wrench_effect_report
 
         effect = wrench_effect_report(
-            cfg.policy.path, cfg.dataset.root, frames=cfg.frames, seed=cfg.seed, device=cfg.policy.device
+            cfg.policy.path,
+            cfg.dataset.root,
+            frames=cfg.frames,
+            seed=cfg.seed,
+            device=cfg.policy.device,
+            frame_set=cfg.wrench_effect_frames,
         )
         print()
         print(effect.table())

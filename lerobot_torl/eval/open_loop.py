@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_torl.config_errors import check_choice
+
 JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6", "gripper")
 
 
@@ -48,6 +50,13 @@ class OpenLoopReport:
         )
 
 
+# Which training frames the wrench effect is measured on (torl-eval open-loop --wrench_effect_frames).
+WRENCH_EFFECT_FRAMES = {
+    "contact": "in contact",  # a fingertip's normal force above the policy's contact_force_threshold
+    "squeeze": "at a squeeze (a pad touches, the gripper command still closing)",  # data.wrench.squeeze_frames
+}
+
+
 @dataclass
 class WrenchEffectReport:
     frames: int
@@ -55,10 +64,12 @@ class WrenchEffectReport:
     wrench_effect: np.ndarray  # (7,) median over contact frames of the mean |chunk(w) - chunk(free air)|
     noise_effect: np.ndarray  # (7,) the same between two noise draws with the frame's own wrench
     demo_motion: np.ndarray  # (7,) median over contact frames of the mean |demo a_k - state|
+    frame_set: str = "contact"  # a key of WRENCH_EFFECT_FRAMES
 
     def table(self) -> str:
         return _per_joint_table(
-            f"wrench effect on {self.frames} training frames in contact, first {self.steps} steps of the chunk "
+            f"wrench effect on {self.frames} training frames {WRENCH_EFFECT_FRAMES[self.frame_set]}, "
+            f"first {self.steps} steps of the chunk "
             "(medians over frames; joints in rad, gripper in m)",
             [
                 ("frame's wrench vs free-air wrench", self.wrench_effect),
@@ -145,11 +156,13 @@ def wrench_effect_report(
     frames: int = 64,
     seed: int = 0,
     device: str = "cpu",
+    frame_set: str = "contact",
 ) -> WrenchEffectReport:
     """How far the frame's wrench moves the chunk, against the noise draw and the demonstration.
 
     On training frames where a fingertip is in contact (normal force above the policy's
-    ``contact_force_threshold``), the chunk with the frame's own wrench window is compared with the chunk for the
+    ``contact_force_threshold``; ``frame_set="squeeze"``: only those where the demonstrated gripper command is
+    still closing, ``lerobot_torl.data.wrench.squeeze_frames``), the chunk with the frame's own wrench window is compared with the chunk for the
     same image, prompt and noise but the wrench of the episode's first frame (the sensor in free air) and a flat
     history. A wrench path the policy uses moves the chunk by a share of the demonstrated motion; one it ignores
     moves it by far less than a change of noise draw does.
@@ -157,20 +170,33 @@ def wrench_effect_report(
     import torch
 
     from lerobot_torl.data import schema
-    from lerobot_torl.data.io import load_wrench_table
+    from lerobot_torl.data.io import load_columns
     from lerobot_torl.data.processor_steps import WRENCH_HISTORY
+    from lerobot_torl.data.wrench import squeeze_frames_of_table
 
+    check_choice("--wrench_effect_frames", frame_set, list(WRENCH_EFFECT_FRAMES))
     actor, dataset = _load(policy_path, dataset_root, device)
     policy = actor.policy
     if not policy.config.uses_wrench:
         raise ValueError(f"{policy_path}: fusion={policy.config.fusion} reads no wrench")
-    table = load_wrench_table(dataset_root)  # raw N / N·m, one row per frame, sorted by index
+    # raw N / N·m and m, one row per frame, sorted by index
+    table = load_columns(dataset_root, ["episode_index", schema.ACTION, schema.WRENCH])
     pad_force = table[schema.WRENCH][:, list(schema.PAD_NORMAL_INDICES)].max(1)
-    in_contact = table["index"][pad_force > policy.config.contact_force_threshold]
-    if len(in_contact) == 0:
-        raise ValueError(f"{dataset_root}: no frame has a fingertip normal force above the contact threshold")
+    threshold = policy.config.contact_force_threshold
+    chosen = pad_force > threshold
+    if frame_set == "squeeze":
+        gripper = table[schema.ACTION][:, schema.GRIPPER_INDEX]
+        chosen = squeeze_frames_of_table(
+            table["episode_index"], gripper, pad_force, policy.config.n_action_steps, threshold
+        )
+    candidates = table["index"][chosen]
+    if len(candidates) == 0:
+        raise ValueError(
+            f"{dataset_root}: no training frame is {WRENCH_EFFECT_FRAMES[frame_set]} "
+            f"(--wrench_effect_frames={frame_set}, contact threshold {threshold} N)"
+        )
     rng = np.random.default_rng(seed)
-    picks = rng.choice(in_contact, size=min(frames, len(in_contact)), replace=False)
+    picks = rng.choice(candidates, size=min(frames, len(candidates)), replace=False)
     episode_start = np.asarray(dataset.meta.episodes["dataset_from_index"])
     steps = policy.config.n_action_steps
     shape = (2, policy.config.chunk_size, policy.config.max_action_dim)  # own-wrench draw 0 and 1
@@ -193,4 +219,6 @@ def wrench_effect_report(
         noise_effect.append(np.abs(with_own[0] - with_own[1]).mean(0))
         motion.append(np.abs(demo - state).mean(0))
     med = lambda rows: np.median(np.stack(rows), axis=0)  # noqa: E731
-    return WrenchEffectReport(len(picks), steps, med(wrench_effect), med(noise_effect), med(motion))
+    return WrenchEffectReport(
+        len(picks), steps, med(wrench_effect), med(noise_effect), med(motion), frame_set=frame_set
+    )

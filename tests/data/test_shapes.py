@@ -16,7 +16,7 @@ import pytest
 from dataset_tools.cli import main
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import ColumnShapeError, load_columns
-from tests.helpers.torl_testing import tree_digest, write_synthetic_dataset
+from tests.helpers.torl_testing import data_file, tree_digest, write_synthetic_dataset
 
 
 @pytest.fixture(scope="module")
@@ -35,10 +35,6 @@ def taxel_dataset(tmp_path_factory) -> Path:
 def taxel_copy(taxel_dataset, tmp_path) -> Path:
     shutil.copytree(taxel_dataset, tmp_path / "copy")
     return tmp_path / "copy"
-
-
-def data_file(root: Path) -> Path:
-    return sorted((root / "data").rglob("*.parquet"))[0]
 
 
 def replace_column(root: Path, column: str, array: pa.Array) -> None:

@@ -14,35 +14,12 @@ import pytest
 
 from dataset_tools.cli import main
 from lerobot_torl.data import schema
-from tests.helpers.torl_testing import tree_digest
+from tests.helpers.torl_testing import data_file, edit_column, tree_digest
 
 
 def run_validate(capsys, path: Path, *extra: str) -> tuple[int, dict]:
     rc = main(["validate", f"--dataset.root={path}", "--json=true", *extra])
     return rc, json.loads(capsys.readouterr().out)
-
-
-def data_file(root: Path) -> Path:
-    return sorted((root / "data").rglob("*.parquet"))[0]
-
-
-def edit_column(root: Path, column: str, edit) -> None:
-    """Replace one parquet column with ``edit(numpy values)``, keeping the file's HF schema metadata."""
-    path = data_file(root)
-    table = pq.read_table(path)
-    field = table.schema.field(column)
-    values = table.column(column).combine_chunks()
-    if pa.types.is_fixed_size_list(field.type):
-        flat = (
-            values.flatten().to_numpy(zero_copy_only=False).reshape(len(values), field.type.list_size).copy()
-        )
-        new = pa.FixedSizeListArray.from_arrays(
-            pa.array(edit(flat).reshape(-1), type=field.type.value_type), field.type.list_size
-        )
-    else:
-        new = pa.array(edit(values.to_numpy(zero_copy_only=False).copy()), type=field.type)
-    table = table.set_column(table.schema.get_field_index(column), field, new)
-    pq.write_table(table, path)
 
 
 def edit_info(root: Path, edit) -> None:

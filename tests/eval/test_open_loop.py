@@ -58,3 +58,37 @@ def test_wrench_effect_is_zero_for_a_fresh_wrench_path_and_not_once_it_is_traine
     wired = wrench_effect_report(tmp_path / "wired", synthetic_dataset, frames=4, seed=1)
     assert wired.wrench_effect.max() > 1e-4
     assert "frame's wrench vs free-air wrench" in wired.table()
+
+
+def test_wrench_effect_on_squeeze_frames_picks_only_touching_frames_whose_gripper_still_closes(
+    synthetic_dataset, dataset_copy, tmp_path
+):
+    """Every synthetic frame touches (pad normal force >= 1 N) and the gripper command always opens, so there is
+    no squeeze frame; with episode 0's command closing 1 mm per frame over frames 10-20, the frames whose command
+    closes over the next n_action_steps = 5 are exactly frames 6-19 of episode 0."""
+    import pytest
+
+    from lerobot_torl.data import schema
+    from lerobot_torl.eval.open_loop import wrench_effect_report
+    from tests.helpers.torl_testing import edit_column
+
+    torch.manual_seed(0)
+    policy, pre, post, _ = build_small(synthetic_dataset)
+    assert policy.config.n_action_steps == 5
+    for part in (policy, pre, post):
+        part.save_pretrained(tmp_path / "policy")
+    with pytest.raises(ValueError, match="--wrench_effect_frames=squeeze"):
+        wrench_effect_report(tmp_path / "policy", synthetic_dataset, frame_set="squeeze")
+
+    def close_in_episode_0(actions):
+        frame = np.arange(len(actions)) % 30
+        closing = 0.1 - 1e-3 * (np.clip(frame, 10, 20) - 10)
+        actions[:, schema.GRIPPER_INDEX] = np.where(np.arange(len(actions)) < 30, closing, 0.1)
+        return actions
+
+    edit_column(dataset_copy, schema.ACTION, close_in_episode_0)
+    squeeze = wrench_effect_report(tmp_path / "policy", dataset_copy, frames=64, seed=1, frame_set="squeeze")
+    assert squeeze.frames == 14
+    assert "at a squeeze" in squeeze.table()
+    contact = wrench_effect_report(tmp_path / "policy", dataset_copy, frames=64, seed=1)
+    assert contact.frames == 60 and "in contact" in contact.table()

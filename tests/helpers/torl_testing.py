@@ -7,8 +7,34 @@ import hashlib
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from lerobot_torl.data import schema
+
+
+def data_file(root: Path) -> Path:
+    """The (first) parquet data file of a dataset."""
+    return sorted((root / "data").rglob("*.parquet"))[0]
+
+
+def edit_column(root: Path, column: str, edit) -> None:
+    """Replace one parquet column with ``edit(numpy values)``, keeping the file's HF schema metadata."""
+    path = data_file(root)
+    table = pq.read_table(path)
+    field = table.schema.field(column)
+    values = table.column(column).combine_chunks()
+    if pa.types.is_fixed_size_list(field.type):
+        flat = (
+            values.flatten().to_numpy(zero_copy_only=False).reshape(len(values), field.type.list_size).copy()
+        )
+        new = pa.FixedSizeListArray.from_arrays(
+            pa.array(edit(flat).reshape(-1), type=field.type.value_type), field.type.list_size
+        )
+    else:
+        new = pa.array(edit(values.to_numpy(zero_copy_only=False).copy()), type=field.type)
+    table = table.set_column(table.schema.get_field_index(column), field, new)
+    pq.write_table(table, path)
 
 
 def expected_wrench(episode: int, frame: int) -> np.ndarray:

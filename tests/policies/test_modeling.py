@@ -592,8 +592,8 @@ def test_squeeze_loss_weight_scales_only_touching_frames_whose_gripper_still_clo
 ):
     from lerobot.utils.constants import ACTION
 
+    from lerobot_torl.data.wrench import SQUEEZE_CLOSING_M
     from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
-    from lerobot_torl.policies.torl_reference.modeling_torl_reference import SQUEEZE_CLOSING_M
 
     policy, pre, _, _ = small_policy_bundle
     batch = pre(training_batch(synthetic_dataset, policy))

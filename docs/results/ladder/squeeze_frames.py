@@ -15,8 +15,8 @@ import numpy as np
 
 from lerobot_torl.data import schema
 from lerobot_torl.data.io import load_columns
+from lerobot_torl.data.wrench import SQUEEZE_CLOSING_M, squeeze_frames_of_table
 from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
-from lerobot_torl.policies.torl_reference.modeling_torl_reference import SQUEEZE_CLOSING_M
 
 TOUCH_N = 0.3
 SQUEEZED_N = 2.5
@@ -45,13 +45,10 @@ def main(root: str) -> None:
     print(
         f"a pad reads > {TOUCH_N} N (grasped or touching): {100 * (pads.max(1) > TOUCH_N).mean():.1f} % of frames"
     )
-    # as --policy.squeeze_loss_weight finds them: a pad above contact_force_threshold while the demonstrated
-    # command closes by more than SQUEEZE_CLOSING_M over the chunk's first n_action_steps (clamped at the episode end)
     config = TorlReferenceConfig(backbone="small", tokenizer="torl_offline")
-    rows = np.arange(len(episode))
-    ends = np.r_[np.flatnonzero(episode[1:] != episode[:-1]), len(episode) - 1]  # each episode's last row
-    ahead = np.minimum(rows + config.n_action_steps, ends[np.searchsorted(ends, rows)])
-    weighted = (gripper - gripper[ahead] > SQUEEZE_CLOSING_M) & (pads.max(1) > config.contact_force_threshold)
+    weighted = squeeze_frames_of_table(
+        episode, gripper, pads.max(1), config.n_action_steps, config.contact_force_threshold
+    )
     print(
         f"squeeze frames as --policy.squeeze_loss_weight weighs them (pad > {config.contact_force_threshold} N, "
         f"command closing > {1e3 * SQUEEZE_CLOSING_M:.1f} mm over the next {config.n_action_steps} steps): "

@@ -46,7 +46,7 @@ from lerobot_torl.data.processor_steps import (
     register_training_dataset,
 )
 from lerobot_torl.data.schema import GRIPPER_INDEX, PAD_NORMAL_INDICES
-from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history
+from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history, squeeze_frames
 
 from .backbone import TorlBackbone, load_pretrained_backbone
 from .configuration_torl_reference import STATE_DIM, WRENCH_KEY, TorlReferenceConfig
@@ -54,10 +54,6 @@ from .processor_torl_reference import check_dataset_fps  # also registers torl_t
 from .wrench_modules import WrenchGuidance
 
 logger = logging.getLogger(__name__)
-
-# How far (m) the demonstrated gripper command must close over the chunk's first n_action_steps for a touching
-# frame to count as a squeeze frame: just below one step of the scripted expert's slowest closing (0.5 mm).
-SQUEEZE_CLOSING_M = 4e-4
 
 
 @dataclass
@@ -422,9 +418,8 @@ class TorlReferencePolicy(PI05Policy):
         return per_sample.mean(), loss_dict
 
     def squeeze_frames(self, batch: dict[str, Tensor]) -> Tensor:
-        """(B,) True where a fingertip touches and the demonstrated gripper command still closes by more than
-        ``SQUEEZE_CLOSING_M`` over the chunk's first ``n_action_steps`` steps: the frames whose action the
-        wrench decides, weighted by ``config.squeeze_loss_weight``."""
+        """(B,) True at a squeeze frame (``lerobot_torl.data.wrench.squeeze_frames``, the chunk's command
+        ``n_action_steps`` ahead), the samples ``config.squeeze_loss_weight`` weighs."""
         if WRENCH_KEY not in batch:
             raise KeyError(
                 f"--policy.squeeze_loss_weight={self.config.squeeze_loss_weight} finds squeeze frames by the "
@@ -436,8 +431,12 @@ class TorlReferencePolicy(PI05Policy):
             + self.action_offset[GRIPPER_INDEX]
         )
         ahead = min(self.config.n_action_steps, gripper.shape[1] - 1)
-        closing = gripper[:, 0] - gripper[:, ahead] > SQUEEZE_CLOSING_M
-        return closing & (self.pad_normal_force(batch) > self.config.contact_force_threshold)
+        return squeeze_frames(
+            gripper[:, 0],
+            gripper[:, ahead],
+            self.pad_normal_force(batch),
+            self.config.contact_force_threshold,
+        )
 
     # --- inference ---------------------------------------------------------------------------------------
 
