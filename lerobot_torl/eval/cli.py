@@ -7,7 +7,7 @@
       [--output_dir=outputs/plots]
   torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--policy.device=cuda] [--output_path=FILE.md]
   torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames=64] [--draws=4] [--wrench_effect=true]
-      [--wrench_effect_frames=contact|squeeze]
+      [--frame_set=all|contact|squeeze]
 
 ``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
 task by default, no interventions, no updates) and writes ``<output_dir>/<method>.json``; ``table`` renders
@@ -31,7 +31,7 @@ from lerobot_torl.config_errors import (
     parse_subcommand_or_exit,
 )
 from lerobot_torl.data.io import atomic_write_text
-from lerobot_torl.eval.open_loop import WRENCH_EFFECT_FRAMES
+from lerobot_torl.eval.open_loop import FRAME_SETS
 from lerobot_torl.eval.protocol import (
     PAPER_ONLINE_ABLATIONS,
     PAPER_REFERENCE_ABLATIONS,
@@ -183,10 +183,12 @@ class OpenLoopConfig:
     frames: int = 64  # random training frames
     draws: int = 4  # flow-matching noise draws per frame
     seed: int = 0
-    # Also measure how far the wrench moves the chunk on frames in contact (own wrench vs free air, same noise).
+    # Which training frames: "all", "contact" (a pad above the policy's contact threshold) or "squeeze" (a pad
+    # touches and the demonstrated gripper command is still closing).
+    frame_set: str = "all"
+    # Also measure how far the wrench moves the chunk (own wrench vs free air, same noise), on frames in contact
+    # (or at a squeeze with --frame_set=squeeze).
     wrench_effect: bool = False
-    # Which frames: "contact" (a pad above the contact threshold) or "squeeze" (and the gripper still closing).
-    wrench_effect_frames: str = "contact"
 
     def check(self) -> None:
         if not (self.policy.path and self.dataset.root):
@@ -195,7 +197,7 @@ class OpenLoopConfig:
         check_dir("--dataset.root", self.dataset.root)
         check_range("--frames", self.frames, 1)
         check_range("--draws", self.draws, 1)
-        check_choice("--wrench_effect_frames", self.wrench_effect_frames, list(WRENCH_EFFECT_FRAMES))
+        check_choice("--frame_set", self.frame_set, list(FRAME_SETS))
 
 
 def protocol_actor_factory(policy_path: str, device: str, method: str):
@@ -300,6 +302,7 @@ def run_open_loop_command(cfg: OpenLoopConfig) -> int:
         draws=cfg.draws,
         seed=cfg.seed,
         device=cfg.policy.device,
+        frame_set=cfg.frame_set,
     )
     print(report.table())
     if cfg.wrench_effect:
@@ -311,7 +314,7 @@ def run_open_loop_command(cfg: OpenLoopConfig) -> int:
             frames=cfg.frames,
             seed=cfg.seed,
             device=cfg.policy.device,
-            frame_set=cfg.wrench_effect_frames,
+            frame_set=cfg.frame_set,
         )
         print()
         print(effect.table())

@@ -27,6 +27,18 @@ def _per_joint_table(title: str, rows: list[tuple[str, np.ndarray]], digits: int
     return "\n".join(lines)
 
 
+# Which training frames the reports are measured on (torl-eval open-loop --frame_set), as their titles name them.
+FRAME_SETS = {
+    "all": "",
+    "contact": "in contact",  # a fingertip's normal force above the policy's contact_force_threshold
+    "squeeze": "at a squeeze (a pad touches, the gripper command still closing)",  # data.wrench.squeeze_frames
+}
+
+
+def _frames_title(frames: int, frame_set: str) -> str:
+    return " ".join(filter(None, (f"{frames} training frames", FRAME_SETS[frame_set])))
+
+
 @dataclass
 class OpenLoopReport:
     frames: int
@@ -35,10 +47,11 @@ class OpenLoopReport:
     chunk_error: np.ndarray  # (7,) median over frames of the mean |a_k - demo a_k| over the executed steps
     spread: np.ndarray  # (7,) median over frames of the std of a_0 across draws
     expert_gap: np.ndarray  # (7,) median over frames of |demo a_0 - state|
+    frame_set: str = "all"  # a key of FRAME_SETS
 
     def table(self) -> str:
         return _per_joint_table(
-            f"open-loop error on {self.frames} training frames, {self.draws} noise draws each "
+            f"open-loop error on {_frames_title(self.frames, self.frame_set)}, {self.draws} noise draws each "
             "(medians over frames; joints in rad, gripper in m)",
             [
                 ("first action error", self.first_error),
@@ -50,13 +63,6 @@ class OpenLoopReport:
         )
 
 
-# Which training frames the wrench effect is measured on (torl-eval open-loop --wrench_effect_frames).
-WRENCH_EFFECT_FRAMES = {
-    "contact": "in contact",  # a fingertip's normal force above the policy's contact_force_threshold
-    "squeeze": "at a squeeze (a pad touches, the gripper command still closing)",  # data.wrench.squeeze_frames
-}
-
-
 @dataclass
 class WrenchEffectReport:
     frames: int
@@ -64,12 +70,11 @@ class WrenchEffectReport:
     wrench_effect: np.ndarray  # (7,) median over contact frames of the mean |chunk(w) - chunk(free air)|
     noise_effect: np.ndarray  # (7,) the same between two noise draws with the frame's own wrench
     demo_motion: np.ndarray  # (7,) median over contact frames of the mean |demo a_k - state|
-    frame_set: str = "contact"  # a key of WRENCH_EFFECT_FRAMES
+    frame_set: str = "contact"  # a key of FRAME_SETS
 
     def table(self) -> str:
         return _per_joint_table(
-            f"wrench effect on {self.frames} training frames {WRENCH_EFFECT_FRAMES[self.frame_set]}, "
-            f"first {self.steps} steps of the chunk "
+            f"wrench effect on {_frames_title(self.frames, self.frame_set)}, first {self.steps} steps of the chunk "
             "(medians over frames; joints in rad, gripper in m)",
             [
                 ("frame's wrench vs free-air wrench", self.wrench_effect),
@@ -98,6 +103,33 @@ def _load(policy_path: str | Path, dataset_root: str | Path, device: str):
     return actor, dataset
 
 
+def _frame_candidates(policy, dataset_root: str | Path, frame_set: str) -> np.ndarray:
+    """Global indices of the training frames in ``frame_set`` (a key of ``FRAME_SETS``)."""
+    from lerobot_torl.data import schema
+    from lerobot_torl.data.io import load_columns
+    from lerobot_torl.data.wrench import squeeze_frames_of_table
+
+    check_choice("--frame_set", frame_set, list(FRAME_SETS))
+    # raw N / N·m and m, one row per frame, sorted by index
+    table = load_columns(dataset_root, ["episode_index", schema.ACTION, schema.WRENCH])
+    if frame_set == "all":
+        return table["index"]
+    pad_force = table[schema.WRENCH][:, list(schema.PAD_NORMAL_INDICES)].max(1)
+    threshold = policy.config.contact_force_threshold
+    chosen = pad_force > threshold
+    if frame_set == "squeeze":
+        gripper = table[schema.ACTION][:, schema.GRIPPER_INDEX]
+        chosen = squeeze_frames_of_table(
+            table["episode_index"], gripper, pad_force, policy.config.n_action_steps, threshold
+        )
+    if not chosen.any():
+        raise ValueError(
+            f"{dataset_root}: no training frame is {FRAME_SETS[frame_set]} "
+            f"(--frame_set={frame_set}, contact threshold {threshold} N)"
+        )
+    return table["index"][chosen]
+
+
 def _preprocessed(actor, item: dict, copies: int = 1) -> dict:
     """One dataset frame through the policy's preprocessor, repeated ``copies`` times along the batch."""
     import torch
@@ -116,6 +148,7 @@ def open_loop_report(
     draws: int = 4,
     seed: int = 0,
     device: str = "cpu",
+    frame_set: str = "all",
 ) -> OpenLoopReport:
     import torch
 
@@ -123,8 +156,9 @@ def open_loop_report(
 
     actor, dataset = _load(policy_path, dataset_root, device)
     policy = actor.policy
+    candidates = _frame_candidates(policy, dataset_root, frame_set)
     rng = np.random.default_rng(seed)
-    picks = rng.choice(len(dataset), size=min(frames, len(dataset)), replace=False)
+    picks = rng.choice(candidates, size=min(frames, len(candidates)), replace=False)
     steps = policy.config.n_action_steps
     first, chunk, spread, gap = [], [], [], []
     generator = torch.Generator().manual_seed(seed)
@@ -147,7 +181,9 @@ def open_loop_report(
         spread.append(samples[:, 0].std(0))
         gap.append(np.abs(demo[0] - state))
     med = lambda rows: np.median(np.stack(rows), axis=0)  # noqa: E731
-    return OpenLoopReport(len(picks), draws, med(first), med(chunk), med(spread), med(gap))
+    return OpenLoopReport(
+        len(picks), draws, med(first), med(chunk), med(spread), med(gap), frame_set=frame_set
+    )
 
 
 def wrench_effect_report(
@@ -162,7 +198,7 @@ def wrench_effect_report(
 
     On training frames where a fingertip is in contact (normal force above the policy's
     ``contact_force_threshold``; ``frame_set="squeeze"``: only those where the demonstrated gripper command is
-    still closing, ``lerobot_torl.data.wrench.squeeze_frames``), the chunk with the frame's own wrench window is compared with the chunk for the
+    still closing, ``lerobot_torl.data.wrench.squeeze_frames``; "all" means "contact" here), the chunk with the frame's own wrench window is compared with the chunk for the
     same image, prompt and noise but the wrench of the episode's first frame (the sensor in free air) and a flat
     history. A wrench path the policy uses moves the chunk by a share of the demonstrated motion; one it ignores
     moves it by far less than a change of noise draw does.
@@ -170,31 +206,14 @@ def wrench_effect_report(
     import torch
 
     from lerobot_torl.data import schema
-    from lerobot_torl.data.io import load_columns
     from lerobot_torl.data.processor_steps import WRENCH_HISTORY
-    from lerobot_torl.data.wrench import squeeze_frames_of_table
 
-    check_choice("--wrench_effect_frames", frame_set, list(WRENCH_EFFECT_FRAMES))
+    frame_set = "contact" if frame_set == "all" else frame_set
     actor, dataset = _load(policy_path, dataset_root, device)
     policy = actor.policy
     if not policy.config.uses_wrench:
         raise ValueError(f"{policy_path}: fusion={policy.config.fusion} reads no wrench")
-    # raw N / N·m and m, one row per frame, sorted by index
-    table = load_columns(dataset_root, ["episode_index", schema.ACTION, schema.WRENCH])
-    pad_force = table[schema.WRENCH][:, list(schema.PAD_NORMAL_INDICES)].max(1)
-    threshold = policy.config.contact_force_threshold
-    chosen = pad_force > threshold
-    if frame_set == "squeeze":
-        gripper = table[schema.ACTION][:, schema.GRIPPER_INDEX]
-        chosen = squeeze_frames_of_table(
-            table["episode_index"], gripper, pad_force, policy.config.n_action_steps, threshold
-        )
-    candidates = table["index"][chosen]
-    if len(candidates) == 0:
-        raise ValueError(
-            f"{dataset_root}: no training frame is {WRENCH_EFFECT_FRAMES[frame_set]} "
-            f"(--wrench_effect_frames={frame_set}, contact threshold {threshold} N)"
-        )
+    candidates = _frame_candidates(policy, dataset_root, frame_set)
     rng = np.random.default_rng(seed)
     picks = rng.choice(candidates, size=min(frames, len(candidates)), replace=False)
     episode_start = np.asarray(dataset.meta.episodes["dataset_from_index"])

@@ -60,7 +60,7 @@ def test_wrench_effect_is_zero_for_a_fresh_wrench_path_and_not_once_it_is_traine
     assert "frame's wrench vs free-air wrench" in wired.table()
 
 
-def test_wrench_effect_on_squeeze_frames_picks_only_touching_frames_whose_gripper_still_closes(
+def test_squeeze_frame_set_picks_only_touching_frames_whose_gripper_still_closes(
     synthetic_dataset, dataset_copy, tmp_path
 ):
     """Every synthetic frame touches (pad normal force >= 1 N) and the gripper command always opens, so there is
@@ -69,7 +69,7 @@ def test_wrench_effect_on_squeeze_frames_picks_only_touching_frames_whose_grippe
     import pytest
 
     from lerobot_torl.data import schema
-    from lerobot_torl.eval.open_loop import wrench_effect_report
+    from lerobot_torl.eval.open_loop import open_loop_report, wrench_effect_report
     from tests.helpers.torl_testing import edit_column
 
     torch.manual_seed(0)
@@ -77,7 +77,7 @@ def test_wrench_effect_on_squeeze_frames_picks_only_touching_frames_whose_grippe
     assert policy.config.n_action_steps == 5
     for part in (policy, pre, post):
         part.save_pretrained(tmp_path / "policy")
-    with pytest.raises(ValueError, match="--wrench_effect_frames=squeeze"):
+    with pytest.raises(ValueError, match="--frame_set=squeeze"):
         wrench_effect_report(tmp_path / "policy", synthetic_dataset, frame_set="squeeze")
 
     def close_in_episode_0(actions):
@@ -89,6 +89,10 @@ def test_wrench_effect_on_squeeze_frames_picks_only_touching_frames_whose_grippe
     edit_column(dataset_copy, schema.ACTION, close_in_episode_0)
     squeeze = wrench_effect_report(tmp_path / "policy", dataset_copy, frames=64, seed=1, frame_set="squeeze")
     assert squeeze.frames == 14
-    assert "at a squeeze" in squeeze.table()
+    assert "14 training frames at a squeeze" in squeeze.table()
     contact = wrench_effect_report(tmp_path / "policy", dataset_copy, frames=64, seed=1)
-    assert contact.frames == 60 and "in contact" in contact.table()
+    assert contact.frames == 60 and "60 training frames in contact" in contact.table()
+    errors = open_loop_report(tmp_path / "policy", dataset_copy, frames=64, draws=1, frame_set="squeeze")
+    assert errors.frames == 14 and errors.table().startswith(
+        "open-loop error on 14 training frames at a squeeze ("
+    )
