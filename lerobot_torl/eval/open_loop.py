@@ -103,17 +103,17 @@ def _load(policy_path: str | Path, dataset_root: str | Path, device: str):
     return actor, dataset
 
 
-def _frame_candidates(policy, dataset_root: str | Path, frame_set: str) -> np.ndarray:
-    """Global indices of the training frames in ``frame_set`` (a key of ``FRAME_SETS``)."""
+def _frame_candidates(policy, dataset, dataset_root: str | Path, frame_set: str) -> np.ndarray:
+    """Indices of the training frames in ``frame_set`` (a key of ``FRAME_SETS``)."""
     from lerobot_torl.data import schema
     from lerobot_torl.data.io import load_columns
     from lerobot_torl.data.wrench import squeeze_frames_of_table
 
     check_choice("--frame_set", frame_set, list(FRAME_SETS))
+    if frame_set == "all":
+        return np.arange(len(dataset))
     # raw N / N·m and m, one row per frame, sorted by index
     table = load_columns(dataset_root, ["episode_index", schema.ACTION, schema.WRENCH])
-    if frame_set == "all":
-        return table["index"]
     pad_force = table[schema.WRENCH][:, list(schema.PAD_NORMAL_INDICES)].max(1)
     threshold = policy.config.contact_force_threshold
     chosen = pad_force > threshold
@@ -156,7 +156,7 @@ def open_loop_report(
 
     actor, dataset = _load(policy_path, dataset_root, device)
     policy = actor.policy
-    candidates = _frame_candidates(policy, dataset_root, frame_set)
+    candidates = _frame_candidates(policy, dataset, dataset_root, frame_set)
     rng = np.random.default_rng(seed)
     picks = rng.choice(candidates, size=min(frames, len(candidates)), replace=False)
     steps = policy.config.n_action_steps
@@ -213,7 +213,7 @@ def wrench_effect_report(
     policy = actor.policy
     if not policy.config.uses_wrench:
         raise ValueError(f"{policy_path}: fusion={policy.config.fusion} reads no wrench")
-    candidates = _frame_candidates(policy, dataset_root, frame_set)
+    candidates = _frame_candidates(policy, dataset, dataset_root, frame_set)
     rng = np.random.default_rng(seed)
     picks = rng.choice(candidates, size=min(frames, len(candidates)), replace=False)
     episode_start = np.asarray(dataset.meta.episodes["dataset_from_index"])

@@ -96,8 +96,9 @@ class TorlReferenceConfig(PI05Config):
     lambda_w: float = 0.3  # weight of the future-wrench part of the flow-matching loss
     # Weight of a training sample's loss when it is a squeeze frame: a fingertip touches (normal force above
     # contact_force_threshold) while the demonstrated gripper command is still closing over the chunk's first
-    # n_action_steps steps, i.e. the frames whose action the wrench decides (2-4 % of a grasp dataset,
-    # docs/reference.md). 1.0: every frame alike (the paper). A deviation measured on the ladder; needs the wrench.
+    # n_action_steps steps, i.e. the frames whose action the wrench decides (a few percent of a grasp dataset,
+    # measured in docs/reference.md). 1.0: every frame alike (the paper). A deviation measured on the ladder; needs
+    # the wrench.
     squeeze_loss_weight: float = 1.0
     wrench_encoder_hidden: int = 256
     fusion_num_heads: int = 8

@@ -203,6 +203,10 @@ class TorlReferencePolicy(PI05Policy):
     def _state_raw(self, state: Tensor) -> Tensor:
         return state[..., :STATE_DIM] * self.state_scale + self.state_offset
 
+    def _action_raw(self, actions: Tensor) -> Tensor:
+        """Normalised absolute chunk (B, H, 7) -> rad / m."""
+        return actions * self.action_scale + self.action_offset
+
     def _delta_unit(self, horizon: int) -> Tensor:
         """(7,) or (horizon, 7): what one unit of the delta chunk is in rad / m (``config.delta_scale``)."""
         if self.config.delta_scale == "action":
@@ -217,7 +221,7 @@ class TorlReferencePolicy(PI05Policy):
     def to_delta(self, actions: Tensor, state: Tensor) -> Tensor:
         """Normalised absolute chunk (B, H, 7) -> delta chunk relative to the query state (``config.delta_scale``)."""
         self._check_stats("action", "state")
-        raw = actions * self.action_scale + self.action_offset
+        raw = self._action_raw(actions)
         return (raw - self._state_raw(state)[:, None]) / self._delta_unit(actions.shape[1])
 
     def from_delta(self, delta: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
@@ -426,10 +430,7 @@ class TorlReferencePolicy(PI05Policy):
                 f"fingertip wrench; the batch has no '{WRENCH_KEY}' (got {sorted(batch)})"
             )
         self._check_stats("action")
-        gripper = (
-            batch[ACTION][..., GRIPPER_INDEX].float() * self.action_scale[GRIPPER_INDEX]
-            + self.action_offset[GRIPPER_INDEX]
-        )
+        gripper = self._action_raw(batch[ACTION].float())[..., GRIPPER_INDEX]
         ahead = min(self.config.n_action_steps, gripper.shape[1] - 1)
         return squeeze_frames(
             gripper[:, 0],
