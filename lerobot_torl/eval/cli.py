@@ -1,4 +1,5 @@
-"""``torl-eval``: the paper's evaluation protocol, its tables, the latency benchmark and the open-loop check.
+"""``torl-eval``: the paper's evaluation protocol, its tables, the latency benchmark, the open-loop check and
+a per-step trace of one trial beside the scripted expert.
 
   torl-eval protocol --policy.path=CKPT [--env.task=latch] [--env.randomize=false] [--env.observation_height=48
       --env.observation_width=64] [--trials=30] [--method=NAME] [--output_dir=outputs/eval]
@@ -8,6 +9,8 @@
   torl-eval latency --base.path=NONE_CKPT --policy.path=TORL_POLICY [--policy.device=cuda] [--output_path=FILE.md]
   torl-eval open-loop --policy.path=CKPT --dataset.root=DIR [--frames=64] [--draws=4] [--wrench_effect=true]
       [--frame_set=all|contact|squeeze]
+  torl-eval trace --policy.path=CKPT --env.task=egg [--seed=SEED] [--trials=1] [--env.observation_height=48
+      --env.observation_width=64] [--output_dir=outputs/trace]
 
 ``protocol`` scores one method on the held-out scoring split of configs/eval_protocol.yaml (30 trials per
 task by default, no interventions, no updates) and writes ``<output_dir>/<method>.json``; ``table`` renders
@@ -200,6 +203,31 @@ class OpenLoopConfig:
         check_choice("--frame_set", self.frame_set, list(FRAME_SETS))
 
 
+@dataclass
+class TraceConfig:
+    policy: EvalPolicyConfig = field(default_factory=EvalPolicyConfig)
+    env: ProtocolEnvConfig = field(default_factory=ProtocolEnvConfig)  # --env.task is required here
+    # Scene seed; None: the task's first held-out protocol seed (its first scored trial).
+    seed: int | None = None
+    # Trace this many consecutive protocol seeds from --seed (or from the first), with a summary table.
+    trials: int = 1
+    # The tool counts as off the expert's path once it is this far (m) from every point of it.
+    divergence_m: float = 0.01
+    output_dir: str = "outputs/trace"  # trace_<task>_<seed>.csv and .png (+ trace_<task>_summary.md)
+
+    def check(self) -> None:
+        if not self.policy.path:
+            raise ConfigError("torl-eval trace needs --policy.path (a checkpoint directory)")
+        check_dir("--policy.path", self.policy.path)
+        if self.env.task is None:
+            raise ConfigError(f"torl-eval trace needs --env.task (one of {list(TASKS)})")
+        check_choice("--env.task", self.env.task, TASKS)
+        check_range("--seed", self.seed, 0, allow_none=True)
+        check_range("--trials", self.trials, 1)
+        check_range("--divergence_m", self.divergence_m, 0.0)
+        self.env.image_size()
+
+
 def protocol_actor_factory(policy_path: str, device: str, method: str):
     """task id -> actor; the policy is prompted with the env's task description, as lerobot-eval does
     (prompting it with the task id gave a latch reference 5/30 where lerobot-eval scored 26/30)."""
@@ -321,12 +349,38 @@ def run_open_loop_command(cfg: OpenLoopConfig) -> int:
     return 0
 
 
+def run_trace_command(cfg: TraceConfig) -> int:
+    from lerobot_torl.eval.trace import run_trace, summary_table
+
+    first = cfg.seed if cfg.seed is not None else load_split().seeds(cfg.env.task)[0]
+    seeds = list(range(first, first + cfg.trials))
+    image_size = cfg.env.image_size()
+    env_kwargs = {"randomize": cfg.env.randomize, **({"image_size": image_size} if image_size else {})}
+    reports, paths = run_trace(
+        cfg.policy.path,
+        cfg.env.task,
+        seeds,
+        cfg.output_dir,
+        env_kwargs,
+        device=cfg.policy.device,
+        divergence_m=cfg.divergence_m,
+    )
+    if len(reports) == 1:
+        print(f"{cfg.env.task}, seed {first}")
+        print(reports[first].table())
+    else:
+        print(summary_table(reports))
+    print(f"wrote {len(paths)} files to {cfg.output_dir}")
+    return 0
+
+
 COMMANDS = {
     "protocol": (ProtocolConfig, run_protocol_command),
     "table": (TableConfig, run_table_command),
     "plots": (PlotsConfig, run_plots_command),
     "latency": (LatencyConfig, run_latency_command),
     "open-loop": (OpenLoopConfig, run_open_loop_command),
+    "trace": (TraceConfig, run_trace_command),
 }
 
 
