@@ -50,4 +50,4 @@ def test_an_unknown_command_or_flag_exits_2(capsys):
         with pytest.raises(SystemExit) as exit_info:
             cli.main(argv)
         assert exit_info.value.code == 2
-    assert "usage: torl-eval {protocol,table,plots,latency,open-loop}" in capsys.readouterr().err
+    assert "usage: torl-eval {protocol,table,plots,latency,open-loop,trace}" in capsys.readouterr().err
