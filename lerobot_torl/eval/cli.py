@@ -74,6 +74,11 @@ class ProtocolEnvConfig:
     observation_height: int | None = None
     observation_width: int | None = None
 
+    def env_kwargs(self) -> dict:
+        """Keyword arguments of the twin's env for these flags."""
+        image_size = self.image_size()
+        return {"randomize": self.randomize, **({"image_size": image_size} if image_size else {})}
+
     def image_size(self) -> tuple[int, int] | None:
         if (self.observation_height is None) != (self.observation_width is None):
             raise ConfigError("--env.observation_height and --env.observation_width go together")
@@ -241,14 +246,11 @@ def run_protocol_command(cfg: ProtocolConfig) -> int:
     split = load_split(cfg.split_path, trials=cfg.trials)
     tasks = (cfg.env.task,) if cfg.env.task else TASKS
     method = cfg.method or Path(cfg.policy.path).resolve().parent.parent.name
-    image_size = cfg.env.image_size()
-    env_kwargs = {"image_size": image_size} if image_size else {}
-    env_kwargs["randomize"] = cfg.env.randomize
     results = run_protocol(
         protocol_actor_factory(cfg.policy.path, cfg.policy.device, method),
         tasks,
         split,
-        env_kwargs=env_kwargs,
+        env_kwargs=cfg.env.env_kwargs(),
     )
     payload = results_to_json(method, results, split)
     payload["randomize"] = cfg.env.randomize
@@ -354,14 +356,12 @@ def run_trace_command(cfg: TraceConfig) -> int:
 
     first = cfg.seed if cfg.seed is not None else load_split().seeds(cfg.env.task)[0]
     seeds = list(range(first, first + cfg.trials))
-    image_size = cfg.env.image_size()
-    env_kwargs = {"randomize": cfg.env.randomize, **({"image_size": image_size} if image_size else {})}
     reports, paths = run_trace(
         cfg.policy.path,
         cfg.env.task,
         seeds,
         cfg.output_dir,
-        env_kwargs,
+        cfg.env.env_kwargs(),
         device=cfg.policy.device,
         divergence_m=cfg.divergence_m,
     )

@@ -200,8 +200,9 @@ def wrench_effect_report(
     ``contact_force_threshold``; ``frame_set="squeeze"``: only those where the demonstrated gripper command is
     still closing, ``lerobot_torl.data.wrench.squeeze_frames``; "all" means "contact" here), the chunk with the
     frame's own wrench window is compared with the chunk for the same image, prompt and noise but the wrench of
-    the episode's first frame (the sensor in free air) and a flat history. A wrench path the policy uses moves the chunk by a share of the demonstrated motion; one it ignores
-    moves it by far less than a change of noise draw does.
+    the episode's first frame (the sensor in free air) and a flat history. A wrench path the policy uses moves the
+    chunk by a share of the demonstrated motion; one it ignores moves it by far less than a change of noise draw
+    does.
     """
     import torch
 

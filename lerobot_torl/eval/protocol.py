@@ -118,7 +118,8 @@ class TaskResult:
         return count
 
 
-def run_trial(env, actor, task: str, seed: int, max_steps: int) -> TrialResult:
+def run_trial(env, actor, task: str, seed: int, max_steps: int, on_step=None) -> TrialResult:
+    """One trial; ``on_step(step, action, observation, info)``, when given, sees every step after it ran."""
     start = time.perf_counter()
     actor.reset()
     observation, info = env.reset(seed=seed)
@@ -127,6 +128,8 @@ def run_trial(env, actor, task: str, seed: int, max_steps: int) -> TrialResult:
         action = actor.act(observation, info)
         observation, _, terminated, truncated, info = env.step(action)
         steps += 1
+        if on_step is not None:
+            on_step(steps, action, observation, info)
         success, failure = bool(info.get("is_success")), info.get("failure")
         max_force = max(max_force, float(info.get("max_fingertip_force", 0.0)))  # the twin's info key (N)
         if terminated or truncated:

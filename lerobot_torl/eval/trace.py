@@ -9,8 +9,10 @@ expert runs on the same seed, so the scene, its hidden physics and the judges ar
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -60,12 +62,15 @@ class Trace:
     def tcp(self) -> np.ndarray:
         return np.stack([self.column(f"tcp_{axis}") for axis in "xyz"], axis=1)
 
-    def first_touch(self, threshold: float | None = None) -> tuple[int, np.ndarray] | None:
-        """(step, tool minus object position in m) when a pad first reads more than ``threshold`` N (default:
-        the reference's contact threshold, ``contact_force_threshold``)."""
+    def first_touch(
+        self, threshold: float | None = None, both_pads: bool = False
+    ) -> tuple[int, np.ndarray] | None:
+        """(step, tool minus object position in m) when a pad (``both_pads``: both, a pinch) first reads more than
+        ``threshold`` N (default: the reference's contact threshold, ``contact_force_threshold``)."""
         if threshold is None:
             threshold = contact_threshold()
-        pads = np.maximum(self.column("left_pad_normal"), self.column("right_pad_normal"))
+        pick = np.minimum if both_pads else np.maximum
+        pads = pick(self.column("left_pad_normal"), self.column("right_pad_normal"))
         touching = np.flatnonzero(pads > threshold)
         if not touching.size:
             return None
@@ -98,23 +103,22 @@ def object_position(physics, subtask: str) -> np.ndarray:
 
 
 def trace_trial(env, actor, seed: int, max_steps: int, name: str) -> Trace:
-    """Run ``actor`` (``reset()``, ``act(observation, info)``) for one trial of ``env`` (a ``LatchBoxEnv``)."""
+    """Run ``actor`` (``reset()``, ``act(observation, info)``) for one trial of ``env`` (a ``LatchBoxEnv``), as the
+    protocol does (``protocol.run_trial``), recording every step."""
     from lerobot_torl.envs.physics import CAT, GRIPPER_CATEGORIES
+    from lerobot_torl.eval.protocol import run_trial
 
     physics = env.physics
     trace = Trace(name)
-    actor.reset()
-    observation, info = env.reset(seed=seed)
-    for step in range(1, max_steps + 1):
-        action = np.asarray(actor.act(observation, info), dtype=np.float64).reshape(-1)
-        observation, _, terminated, truncated, info = env.step(action)
+
+    def record(step, action, observation, info):
         wrench = observation["wrench"]
         trace.rows.append(
             [
                 step,
                 *physics.tcp_pos,
                 physics.gripper_opening,
-                float(action[schema.GRIPPER_INDEX]),
+                float(np.asarray(action).reshape(-1)[schema.GRIPPER_INDEX]),
                 *(float(wrench[i]) for i in schema.PAD_NORMAL_INDICES),
                 info["stage"],
                 *object_position(physics, info["subtask"]),
@@ -124,10 +128,9 @@ def trace_trial(env, actor, seed: int, max_steps: int, name: str) -> Trace:
                 ),
             ]
         )
-        if info.get("is_success") or info.get("failure") or terminated or truncated:
-            break
-    trace.success = bool(info.get("is_success")) and info.get("failure") is None
-    trace.failure = info.get("failure")
+
+    result = run_trial(env, actor, env.task_name, seed, max_steps, on_step=record)
+    trace.success, trace.failure = result.success, result.failure
     return trace
 
 
@@ -146,7 +149,7 @@ class TraceReport:
     expert: Trace
     divergence_m: float
 
-    @property
+    @cached_property
     def path_error(self) -> np.ndarray:
         return path_distance(self.policy.tcp(), self.expert.tcp())
 
@@ -209,6 +212,21 @@ def write_csv(traces: list[Trace], path: str | Path) -> Path:
         for row in trace.rows:
             writer.writerow([trace.name, *(f"{value:.6g}" for value in row)])
     return atomic_write_text(path, buffer.getvalue())
+
+
+def read_csv(path: str | Path) -> dict[str, Trace]:
+    """The traces ``write_csv`` wrote (also gzipped, ``.csv.gz``), by run name; outcomes are not in the file."""
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    traces: dict[str, Trace] = {}
+    with opener(path, "rt", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        if header != ["run", *TRACE_COLUMNS]:
+            raise ValueError(f"{path}: not a torl-eval trace (columns {header[:4]}...)")
+        for run, *values in reader:
+            traces.setdefault(run, Trace(run)).rows.append([float(v) for v in values])
+    return traces
 
 
 def trace_figure(report: TraceReport, path: str | Path, title: str) -> Path:

@@ -42,6 +42,7 @@ def test_trace_shows_where_a_biased_trial_leaves_the_experts_path_and_what_its_f
     from lerobot_torl.eval.trace import (
         TRACE_COLUMNS,
         TraceReport,
+        read_csv,
         summary_table,
         trace_figure,
         trace_trial,
@@ -85,6 +86,15 @@ def test_trace_shows_where_a_biased_trial_leaves_the_experts_path_and_what_its_f
     lines = csv_path.read_text().splitlines()
     assert lines[0].split(",") == ["run", *TRACE_COLUMNS]
     assert len(lines) == 1 + len(biased.rows) + len(expert.rows)
+    # Read back (what docs/results/ladder/touch_vs_start.py does): the same rows to the written 6 digits.
+    back = read_csv(csv_path)
+    assert list(back) == ["biased", "expert"]
+    np.testing.assert_allclose(back["expert"].rows, expert.rows, rtol=1e-5, atol=1e-9)
+    pinch_step, _ = back["expert"].first_touch(both_pads=True)
+    assert step <= pinch_step <= len(expert.rows)
+    (tmp_path / "other.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="other.csv: not a torl-eval trace"):
+        read_csv(tmp_path / "other.csv")
     png = trace_figure(report, tmp_path / "trace.png", "egg")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -8,53 +8,36 @@ A policy that localises the object meets it at the same offset whatever its star
 that goes to the nominal place regardless meets it off by minus the start offset (slope -1).
 """
 
-import csv
-import gzip
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from lerobot_torl.envs.model import SceneLayout
-from lerobot_torl.eval.trace import contact_threshold
+from lerobot_torl.eval.trace import read_csv
 
 NOMINAL = {"egg": SceneLayout().egg_start, "coffee_cup": SceneLayout().cup_start}
-MOMENTS = {"first touch": max, "first pinch": min}  # either pad / both pads above the threshold
-
-
-def offset_at(rows: list[dict], pads) -> np.ndarray | None:
-    """Tool minus object (m) at the first row where ``pads`` of the two pad normal forces exceeds the threshold."""
-    for row in rows:
-        if pads(float(row["left_pad_normal"]), float(row["right_pad_normal"])) > contact_threshold():
-            return np.array([float(row[f"tcp_{a}"]) - float(row[f"object_{a}"]) for a in "xyz"])
-    return None
-
-
-def read_trace(path: Path) -> list[dict]:
-    opener = gzip.open if path.suffix == ".gz" else open  # as written, or gzipped as committed
-    with opener(path, "rt") as f:
-        return list(csv.DictReader(f))
+MOMENTS = {"first touch": False, "first pinch": True}  # either pad / both pads above the contact threshold
 
 
 def report(trace_dir: Path) -> None:
-    files = sorted(trace_dir.glob("trace_*_*.csv*"))
+    files = sorted(trace_dir.glob("trace_*_*.csv*"))  # as written, or gzipped as committed
     task = files[0].name.split("_")[1]
     runs = {"policy": [], "expert": []}
     for path in files:
-        rows = read_trace(path)
+        traces = read_csv(path)
         for run in runs:
-            runs[run].append([r for r in rows if r["run"] == run])
+            runs[run].append(traces[run])
     print(f"{trace_dir}: {len(files)} trials of {task}")
     for run, trials in runs.items():
-        for moment, pads in MOMENTS.items():
+        for moment, both_pads in MOMENTS.items():
             starts, offsets = [], []
-            for rows in trials:
-                offset = offset_at(rows, pads)
-                if offset is not None:
-                    starts.append(
-                        [float(rows[0]["object_x"]), float(rows[0]["object_y"])] - np.array(NOMINAL[task])
-                    )
-                    offsets.append(offset)
+            for trace in trials:
+                touch = trace.first_touch(both_pads=both_pads)
+                if touch is not None:
+                    start = [trace.column("object_x")[0], trace.column("object_y")[0]]
+                    starts.append(np.array(start) - np.array(NOMINAL[task]))
+                    offsets.append(touch[1])
             s, t = np.array(starts), np.array(offsets)
             slopes = ", ".join(
                 f"{axis} slope {np.polyfit(s[:, k], t[:, k], 1)[0]:+.2f} (corr {np.corrcoef(s[:, k], t[:, k])[0, 1]:+.2f})"
