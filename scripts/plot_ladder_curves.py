@@ -46,6 +46,8 @@ RUNS_PER_HORIZON = {
     "R1 egg torl, 64 px, wrench_injection=expert_input, seed 2": "train_log_r1ei64s2_egg.txt",
     "R1 egg torl, 64 px, squeeze_loss_weight=10, seed 0": "train_log_r1sq10s0_egg.txt",
     "R1 egg torl, 64 px, squeeze_loss_weight=10, seed 1": "train_log_r1sq10s1_egg.txt",
+    "R1 egg torl, 64 px, wide vision tower, 4000 steps": "train_log_r3vis_egg.txt",
+    "R1 egg torl, 64 px, state_token_init=ordinal, 4000 steps": "train_log_r3ord_egg.txt",
 }
 STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
 LOG_FREQ = 100  # every run logged with --log_freq=100; LeRobot rounds the printed step (1.1K -> "1K")

@@ -5,7 +5,9 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
 scratch="$(mktemp -d -t torl-tests-XXXXXX)"
 trap 'rm -rf "$scratch"' EXIT
-export HF_HOME="$scratch/hf" HF_LEROBOT_HOME="$scratch/lerobot" XDG_CACHE_HOME="$scratch/cache" \
+# TMPDIR too: LeRobot's config loaders write NamedTemporaryFile(delete=False) copies that nothing removes.
+mkdir -p "$scratch/tmp"
+export TMPDIR="$scratch/tmp" HF_HOME="$scratch/hf" HF_LEROBOT_HOME="$scratch/lerobot" XDG_CACHE_HOME="$scratch/cache" \
        HF_LEROBOT_CALIBRATION="$scratch/calibration" MPLCONFIGDIR="$scratch/mpl" \
        HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1 TRANSFORMERS_OFFLINE=1 MUJOCO_GL=egl \
        PYOPENGL_PLATFORM=egl WANDB_MODE=disabled TOKENIZERS_PARALLELISM=false
@@ -16,4 +18,5 @@ cd "$root"
 # fails in seconds instead of after the suite; `.venv/bin/ruff format .` and `ruff check --fix .` repair most.
 "$root/.venv/bin/ruff" check --quiet "$root"
 "$root/.venv/bin/ruff" format --check --quiet "$root"
-exec "$root/.venv/bin/python" -m pytest "$@"
+# not exec: the EXIT trap must outlive pytest to remove the scratch dir
+"$root/.venv/bin/python" -m pytest --durations=15 "$@"

@@ -177,3 +177,62 @@ def test_learning_rate_defaults_follow_the_backbone_and_flags_win():
     assert (small.get_optimizer_preset().lr, small.get_scheduler_preset().decay_lr) == (5e-4, 5e-5)
     explicit = TorlReferenceConfig(backbone="small", optimizer_lr=1e-3, scheduler_decay_lr=1e-6)
     assert (explicit.get_scheduler_preset().peak_lr, explicit.get_scheduler_preset().decay_lr) == (1e-3, 1e-6)
+
+
+def _small_backbone(state_token_init: str):
+    from lerobot_torl.policies.torl_reference.backbone import TorlBackbone
+
+    torch.manual_seed(0)
+    cfg = TorlReferenceConfig(backbone="small", tokenizer="torl_offline", state_token_init=state_token_init)
+    return cfg, TorlBackbone(cfg).paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+
+
+def test_ordinal_state_tokens_vary_smoothly_with_the_bin_the_prompt_writes():
+    import numpy as np
+    from lerobot.policies.pi05.processor_pi05 import Pi05PrepareStateTokenizerProcessorStep
+    from lerobot.processor import TransitionKey
+
+    from lerobot_torl.policies.torl_reference.backbone import STATE_BINS, state_bin_token_ids
+    from lerobot_torl.policies.torl_reference.processor_torl_reference import TorlTokenizerProcessorStep
+
+    cfg, ordinal = _small_backbone("ordinal")
+    _, random = _small_backbone("random")
+    ids = state_bin_token_ids(cfg.tokenizer_name)
+    assert len(set(ids)) == STATE_BINS
+
+    # the ids are the tokens pi0.5's own prompt step writes for the state's bins, in the state's order
+    bins = np.array([0, 1, 17, 128, 129, 254, 255])
+    state = torch.tensor((bins + 0.5) / STATE_BINS * 2 - 1, dtype=torch.float32)[None]
+    transition = {
+        TransitionKey.OBSERVATION: {"observation.state": state},
+        TransitionKey.COMPLEMENTARY_DATA: {"task": ["lock the latch"]},
+    }
+    prompt = Pi05PrepareStateTokenizerProcessorStep(max_state_dim=32)(transition)
+    tokenizer = TorlTokenizerProcessorStep(tokenizer_name="torl_offline", max_length=80)
+    tokens = tokenizer.input_tokenizer(prompt[TransitionKey.COMPLEMENTARY_DATA]["task"])["input_ids"][0]
+    assert [ids.index(t) for t in tokens if t in ids] == bins.tolist()
+
+    def neighbour_minus_far(weight):
+        rows = torch.nn.functional.normalize(weight[ids], dim=1)
+        near = (rows[:-1] * rows[1:]).sum(1)
+        far = (rows[:-64] * rows[64:]).sum(1)
+        return near.min().item(), far.max().item()
+
+    near, far = neighbour_minus_far(ordinal)
+    assert near > 0.8 and far < 0.2 and near > far
+    random_near, _ = neighbour_minus_far(random)
+    assert random_near < 0.5  # unrelated vectors: what the ordinal rows replace
+    # same scale as the rows they replace, every other row untouched
+    assert ordinal[ids].std().item() == pytest.approx(random[ids].std().item(), rel=0.05)
+    others = torch.ones(len(ordinal), dtype=torch.bool)
+    others[ids] = False
+    assert torch.equal(ordinal[others], random[others])
+
+
+def test_ordinal_state_tokens_refuse_pretrained_weights():
+    from lerobot_torl.config_errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"--policy.state_token_init=ordinal.*--policy.pretrained_backbone"):
+        TorlReferenceConfig(state_token_init="ordinal", pretrained_backbone="lerobot/pi05_base")
+    with pytest.raises(ConfigError, match="--policy.state_token_init"):
+        TorlReferenceConfig(state_token_init="sorted")

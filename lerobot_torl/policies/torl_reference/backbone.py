@@ -12,6 +12,7 @@ KV cache run unchanged.
 from __future__ import annotations
 
 import logging
+import math
 import re
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -28,6 +29,7 @@ logger = logging.getLogger(__name__)
 
 PI05_VOCAB_SIZE = 257152
 JOINT_ATTENTION_HEADS = 8  # compute_layer_complete reshapes to 1 * 8 * head_dim
+STATE_BINS = 256  # bins per normalised state value in pi0.5's prompt (Pi05PrepareStateTokenizerProcessorStep)
 OFFLINE_TOKENIZER_DIR = Path(__file__).resolve().parent / "offline_tokenizer"
 
 
@@ -134,6 +136,12 @@ class TorlBackbone(PI05Pytorch):
         ):
             head.weight.requires_grad_(False)
         self._expert_input_guidance: torch.Tensor | None = None
+        if config.state_token_init == "ordinal":
+            embed = self.paligemma_with_expert.paligemma.model.language_model.embed_tokens
+            ids = state_bin_token_ids(config.tokenizer_name)
+            with torch.no_grad():
+                rows = ordinal_embedding(STATE_BINS, embed.weight.shape[1], embed.weight[ids].std().item())
+                embed.weight[ids] = rows.to(embed.weight.dtype)
 
     def embed_suffix(self, noisy_actions, timestep):
         """LeRobot's ``embed_suffix``, plus the guidance (B, H, d_ae) on the action tokens while one is set."""
@@ -180,6 +188,40 @@ class TorlBackbone(PI05Pytorch):
     @property
     def expert_width(self) -> int:
         return self.action_in_proj.out_features
+
+
+def state_bin_token_ids(tokenizer_name: str) -> list[int]:
+    """Token id of each state bin " k" as pi0.5's prompt writes it ("State: 0 12 255;")."""
+    from transformers import AutoTokenizer
+
+    from .processor_torl_reference import resolve_tokenizer_name
+
+    tokenizer = AutoTokenizer.from_pretrained(resolve_tokenizer_name(tokenizer_name))
+    ids = []
+    for k in range(STATE_BINS):
+        encoded = tokenizer(f" {k}", add_special_tokens=False)["input_ids"]
+        if len(encoded) != 1:
+            raise ValueError(
+                f"--policy.state_token_init=ordinal needs one token per state bin, but tokenizer "
+                f"'{tokenizer_name}' writes ' {k}' as {len(encoded)} tokens"
+            )
+        ids.append(encoded[0])
+    return ids
+
+
+def ordinal_embedding(num_bins: int, dim: int, std: float) -> torch.Tensor:
+    """(num_bins, dim) rows, sin/cos of the bin value at geometric frequencies, element std ``std``.
+
+    Periods run from ~4 x the bin range (neighbours nearly equal) down to ~4 bins (each bin distinguishable), so
+    a row's dot product with its neighbours falls off smoothly with the distance in bins.
+    """
+    value = torch.arange(num_bins, dtype=torch.float64) / (num_bins - 1)
+    freqs = math.pi * torch.logspace(math.log10(0.5), math.log10(num_bins / 2), dim // 2, dtype=torch.float64)
+    angles = value[:, None] * freqs[None]
+    rows = torch.cat([angles.sin(), angles.cos()], dim=-1) * (std * math.sqrt(2))
+    if dim % 2:
+        rows = torch.cat([rows, torch.zeros(num_bins, 1, dtype=rows.dtype)], dim=-1)
+    return rows.float()
 
 
 # --- pi0.5 checkpoint key mapping -----------------------------------------------------------------------

@@ -28,6 +28,7 @@ FUSIONS = ("torl", "ta_vla", "forcevla", "none")
 TOKENIZERS = ("paligemma", "torl_offline")
 DELTA_SCALES = ("action", "per_horizon")
 WRENCH_INJECTIONS = ("velocity", "expert_input")
+STATE_TOKEN_INITS = ("random", "ordinal")
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 # Prompt length in tokens when --policy.tokenizer_max_length is not given. pi0.5's prompt is
 # "Task: <task>, State: <7 bins>;\nAction: "; a state outside the normalised [-1, 1] (QUANTILES leaves 1 % on each
@@ -70,6 +71,13 @@ class TorlReferenceConfig(PI05Config):
     small_vision_layers: int = 1
     small_vision_heads: int = 2
     small_patch_size: int = 8
+    # Initial embedding of the 256 state-bin tokens (" 0" ... " 255") of a backbone trained from scratch.
+    # "random": the tokenizer's rows as Hugging Face draws them, 256 unrelated vectors, so neighbouring bins of a
+    #   joint start as different as far ones and each bin is learnt only from the frames that land in it.
+    # "ordinal": rows that vary smoothly with the bin (sinusoids of the bin value, the random rows' scale), the order
+    #   a pretrained PaliGemma's number tokens carry; the rows still train. A deviation for from-scratch training
+    #   only (docs/reference.md, learnability ladder); pretrained weights bring their own rows.
+    state_token_init: str = "random"
 
     # --- wrench modules (paper App. A.3, docs/reference.md) -------------------------------------------------
     # "torl": TORL-VLA (history token, late fusion, soft MoE, horizon projection, zero-init bypass).
@@ -189,6 +197,12 @@ class TorlReferenceConfig(PI05Config):
         _check_choice("delta_scale", self.delta_scale, DELTA_SCALES)
         _check_choice("wrench_injection", self.wrench_injection, WRENCH_INJECTIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
+        _check_choice("state_token_init", self.state_token_init, STATE_TOKEN_INITS)
+        if self.state_token_init == "ordinal" and self.pretrained_backbone:
+            raise ConfigError(
+                "--policy.state_token_init=ordinal initialises a backbone trained from scratch; "
+                f"--policy.pretrained_backbone={self.pretrained_backbone} brings its own token embeddings"
+            )
         if self.use_relative_actions:
             raise ConfigError(
                 "--policy.use_relative_actions must stay false: torl_reference converts chunks to deltas "
