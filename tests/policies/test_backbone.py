@@ -212,15 +212,15 @@ def test_ordinal_state_tokens_vary_smoothly_with_the_bin_the_prompt_writes():
     tokens = tokenizer.input_tokenizer(prompt[TransitionKey.COMPLEMENTARY_DATA]["task"])["input_ids"][0]
     assert [ids.index(t) for t in tokens if t in ids] == bins.tolist()
 
-    def neighbour_minus_far(weight):
+    def near_and_far_similarity(weight):
         rows = torch.nn.functional.normalize(weight[ids], dim=1)
         near = (rows[:-1] * rows[1:]).sum(1)
         far = (rows[:-64] * rows[64:]).sum(1)
         return near.min().item(), far.max().item()
 
-    near, far = neighbour_minus_far(ordinal)
+    near, far = near_and_far_similarity(ordinal)
     assert near > 0.8 and far < 0.2 and near > far
-    random_near, _ = neighbour_minus_far(random)
+    random_near, _ = near_and_far_similarity(random)
     assert random_near < 0.5  # unrelated vectors: what the ordinal rows replace
     # same scale as the rows they replace, every other row untouched
     assert ordinal[ids].std().item() == pytest.approx(random[ids].std().item(), rel=0.05)
