@@ -706,3 +706,59 @@ def test_inference_noise_scale_zero_samples_the_central_chunk(small_policy_bundl
         assert not torch.equal(policy.predict_action_chunk(batch), central)
     finally:
         policy.config.inference_noise_scale = 1.0
+
+
+def test_regression_objective_is_the_l1_error_of_the_one_pass_chunk_and_ignores_noise(synthetic_dataset):
+    from lerobot.utils.constants import OBS_STATE
+
+    torch.manual_seed(0)
+    policy, pre, _, _ = build_small(synthetic_dataset, action_objective="regression")
+    batch = pre(training_batch(synthetic_dataset, policy))
+    policy.eval()
+    target = policy.joint_target(batch)
+    loss, info = policy.forward(batch, reduction="none")
+    other, _ = policy.forward(
+        batch, reduction="none", noise=torch.randn_like(target), time=torch.full((4,), 0.3)
+    )
+    torch.testing.assert_close(other, loss)  # the objective has no noise and no flow time
+
+    chunk = policy.predict_action_chunk(batch, noise=torch.randn_like(target))
+    torch.testing.assert_close(policy.predict_action_chunk(batch), chunk)
+    delta = policy.to_delta(chunk, batch[OBS_STATE].float())
+    valid = (~batch["action_is_pad"]).float()[..., None].expand_as(delta)
+    by_hand = ((delta - target[..., :7]).abs() * valid).sum(dim=(1, 2)) / valid.sum(dim=(1, 2))
+    torch.testing.assert_close(torch.tensor(info["action_loss"]), by_hand.mean(), atol=1e-5, rtol=1e-4)
+
+    policy.train()
+    policy.forward(batch)[0].backward()
+    unused = [n for n, p in policy.named_parameters() if p.requires_grad and p.grad is None]
+    assert not unused, f"parameters without gradient: {unused}"
+    with pytest.raises(ConfigError, match="--policy.action_objective"):
+        build_small(synthetic_dataset, action_objective="diffusion")
+
+
+@pytest.mark.parametrize("injection", ["velocity", "expert_input"])
+def test_state_to_expert_gives_the_expert_the_continuous_state_the_prompt_bins(injection, synthetic_dataset):
+    from lerobot.utils.constants import OBS_STATE
+
+    torch.manual_seed(0)
+    plain, pre, _, _ = build_small(synthetic_dataset, wrench_injection=injection)
+    torch.manual_seed(0)
+    fed, _, _, _ = build_small(synthetic_dataset, wrench_injection=injection, state_to_expert=True)
+    batch = pre(
+        training_batch(synthetic_dataset, plain)
+    )  # prompt tokens fixed below: only the float state moves
+    moved = {**batch, OBS_STATE: batch[OBS_STATE] + 0.05}
+    zero = torch.zeros(4, plain.config.chunk_size, plain.config.max_action_dim)
+
+    def delta(policy, b):
+        return policy.to_delta(policy.predict_action_chunk(b, noise=zero), b[OBS_STATE].float())
+
+    torch.testing.assert_close(delta(plain, moved), delta(plain, batch))  # pi0.5: the state is the prompt's
+    assert (delta(fed, moved) - delta(fed, batch)).abs().max() > 1e-4
+
+    fed.train()
+    fed.forward(batch)[0].backward()
+    unused = [n for n, p in fed.named_parameters() if p.requires_grad and p.grad is None]
+    assert not unused, f"parameters without gradient: {unused}"
+    assert fed.expert_state_proj.weight.grad.abs().sum() > 0

@@ -6,7 +6,11 @@ p = a_h - s and d = demo a_h - s (1: the chunk moves as far as the demonstration
 torl_reference chunks are sampled from zero noise (the protocol's inference_noise_scale 0); ACT's chunk is its
 deterministic output (latent 0).
 
-    python docs/results/ladder/horizon_error.py DATASET_ROOT LABEL=KIND:CHECKPOINT ...   (KIND: torl | act)
+With --swap_images each frame's camera images are replaced by those of another of the 64 frames (the next pick,
+mostly another episode and phase) while state and wrench stay the frame's own: how much of the chunk the
+images decide (an error that barely rises means the policy hardly looks).
+
+    python docs/results/ladder/horizon_error.py [--swap_images] DATASET_ROOT LABEL=KIND:CHECKPOINT ...   (KIND: torl | act)
 """
 
 import sys
@@ -49,13 +53,18 @@ def torl_predictor(checkpoint, root):
     return policy.config, predict
 
 
-def horizon_rows(root, config, predict):
+def horizon_rows(root, config, predict, swap_images=False):
     meta = LeRobotDatasetMetadata("local/horizon", root=root)
-    dataset = LeRobotDataset("local/horizon", root=root, delta_timestamps=resolve_delta_timestamps(config, meta))
+    dataset = LeRobotDataset(
+        "local/horizon", root=root, delta_timestamps=resolve_delta_timestamps(config, meta)
+    )
     picks = np.random.default_rng(0).choice(np.arange(len(dataset)), size=64, replace=False)
     dot, norm, errors = 0.0, 0.0, []
-    for index in picks:
+    for index, other in zip(picks, np.roll(picks, 1), strict=True):
         item = dataset[int(index)]
+        if swap_images:
+            donor = dataset[int(other)]
+            item.update({k: v for k, v in donor.items() if k.startswith("observation.images.")})
         demo, valid = item["action"].numpy(), ~item["action_is_pad"].numpy()
         state = item["observation.state"].numpy().reshape(-1)
         chunk = predict(item)
@@ -67,16 +76,21 @@ def horizon_rows(root, config, predict):
     return [(error[h], dot[h] / norm[h]) for h in HORIZON_STEPS]
 
 
-def main(root, *specs):
+def main(*args):
+    swap_images = "--swap_images" in args
+    root, *specs = [a for a in args if a != "--swap_images"]
     root = Path(root)
-    print(f"{root.name}: 64 frames; per step h, median |a_h - demo a_h| (rad, mean j1-6) / motion ratio\n")
+    swapped = ", images swapped with another frame's" if swap_images else ""
+    print(
+        f"{root.name}: 64 frames{swapped}; per step h, median |a_h - demo a_h| (rad, mean j1-6) / motion ratio\n"
+    )
     print("| checkpoint | " + " | ".join(f"h = {h}" for h in HORIZON_STEPS) + " |")
     print("|---" * (len(HORIZON_STEPS) + 1) + "|")
     for spec in specs:
         label, rest = spec.split("=", 1)
         kind, checkpoint = rest.split(":", 1)
         config, predict = act_predictor(checkpoint) if kind == "act" else torl_predictor(checkpoint, root)
-        cells = [f"{e:.4f} / {r:.2f}" for e, r in horizon_rows(root, config, predict)]
+        cells = [f"{e:.4f} / {r:.2f}" for e, r in horizon_rows(root, config, predict, swap_images)]
         print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
 
 

@@ -29,6 +29,7 @@ TOKENIZERS = ("paligemma", "torl_offline")
 DELTA_SCALES = ("action", "per_horizon")
 WRENCH_INJECTIONS = ("velocity", "expert_input")
 STATE_TOKEN_INITS = ("random", "ordinal")
+ACTION_OBJECTIVES = ("flow", "regression")
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 # Prompt length in tokens when --policy.tokenizer_max_length is not given. pi0.5's prompt is
 # "Task: <task>, State: <7 bins>;\nAction: "; a state outside the normalised [-1, 1] (QUANTILES leaves 1 % on each
@@ -78,6 +79,10 @@ class TorlReferenceConfig(PI05Config):
     #   a pretrained PaliGemma's number tokens carry; the rows still train. A deviation for from-scratch training
     #   only (docs/reference.md, learnability ladder); pretrained weights bring their own rows.
     state_token_init: str = "random"
+    # Also feed the normalised continuous state (7-D) to the action expert: one linear projection added to every
+    # action token, next to the state bins of the prompt (pi0 gives its expert a state token the same way; pi0.5
+    # reads the state from the prompt only). A deviation measured on the learnability ladder (docs/reference.md).
+    state_to_expert: bool = False
 
     # --- wrench modules (paper App. A.3, docs/reference.md) -------------------------------------------------
     # "torl": TORL-VLA (history token, late fusion, soft MoE, horizon projection, zero-init bypass).
@@ -138,6 +143,12 @@ class TorlReferenceConfig(PI05Config):
     # the checkpoint), so the first steps, which are small but are the ones executed first, are modelled as
     # finely as the last (docs/reference.md, learnability ladder: a deviation the paper does not describe).
     delta_scale: str = "action"
+    # How the joint variable (delta chunk [+ future wrench]) is learnt. "flow": pi0.5's flow matching (the paper).
+    # "regression": the same backbone, expert and heads predict it in one pass from a fixed input (flow time 1,
+    #   zero noise: the chunk tokens carry no sample), trained with ACT's L1 loss; sampling is that one pass, so
+    #   num_inference_steps and inference_noise_scale do not apply. A diagnostic baseline that separates the
+    #   objective from the architecture (docs/reference.md, learnability ladder), not the paper's method.
+    action_objective: str = "flow"
 
     # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone (LEARNING_RATES): pi05
     # keeps pi0.5's fine-tuning values; small trains from scratch and needs ~20x more (measured: docs/reference.md).
@@ -198,6 +209,7 @@ class TorlReferenceConfig(PI05Config):
         _check_choice("wrench_injection", self.wrench_injection, WRENCH_INJECTIONS)
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
         _check_choice("state_token_init", self.state_token_init, STATE_TOKEN_INITS)
+        _check_choice("action_objective", self.action_objective, ACTION_OBJECTIVES)
         if self.state_token_init == "ordinal" and self.pretrained_backbone:
             raise ConfigError(
                 "--policy.state_token_init=ordinal initialises a backbone trained from scratch; "

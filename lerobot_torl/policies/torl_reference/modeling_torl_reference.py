@@ -5,7 +5,9 @@ What is LeRobot's and what is ours:
   ``PaliGemmaWithExpertModel.forward``, adaRMS time conditioning, mask helpers, ``euler_integrate`` over the
   prefix KV cache, ``PI05Policy._preprocess_images``/``select_action`` queueing.
 - Ours: the wrench guidance G_t (``wrench_modules.WrenchGuidance``), the joint action+wrench flow variable,
-  delta-chunk actions, the masked loss with lambda_w, strict pi0.5 weight loading, ``reference_query``.
+  delta-chunk actions, the masked loss with lambda_w, strict pi0.5 weight loading, ``reference_query``; and two
+  ladder switches that are not the paper's: a continuous state input to the expert (``state_to_expert``) and a
+  one-pass L1 regression objective (``action_objective=regression``).
 
 Where the guidance enters [a decision where the paper is silent, docs/reference.md]: with the paper-literal
 ``wrench_injection=velocity``, S is the action expert's final (normed) hidden states and G_t is added before the
@@ -37,7 +39,7 @@ from lerobot.policies.common.vla_utils import make_att_2d_masks, pad_vector, pre
 from lerobot.policies.pi05.modeling_pi05 import PI05Policy
 from lerobot.policies.pretrained import PreTrainedPolicy, T
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
-from torch import Tensor
+from torch import Tensor, nn
 
 from lerobot_torl.data.processor_steps import (
     WRENCH_FUTURE_RESIDUAL,
@@ -131,6 +133,10 @@ class TorlReferencePolicy(PI05Policy):
         self.guidance = None
         if config.uses_wrench:
             self.guidance = WrenchGuidance(config, self.model.vlm_width, self.model.expert_width)
+        # outside the backbone, so pi0.5 checkpoints still load strictly into it
+        self.expert_state_proj = (
+            nn.Linear(STATE_DIM, self.model.expert_width) if config.state_to_expert else None
+        )
         if not config.late_fusion_effective:
             self._freeze_unread_prefix_tail()
         self._register_stats(dataset_stats)
@@ -302,6 +308,17 @@ class TorlReferencePolicy(PI05Policy):
             return None, None
         return self.guidance(prefix.float(), prefix_valid, self.wrench_window(batch))
 
+    def _expert_input(self, batch: dict[str, Tensor], guidance: Tensor | None):
+        """Context that adds (B, H, d_ae) to the expert's input tokens in every ``embed_suffix`` inside it: G_t with
+        ``wrench_injection=expert_input``, plus the projected continuous state with ``state_to_expert``."""
+        parts = []
+        if guidance is not None and self.config.wrench_injection_effective == "expert_input":
+            parts.append(guidance)
+        if self.expert_state_proj is not None:
+            state = self.expert_state_proj(batch[OBS_STATE].float())
+            parts.append(state[:, None].expand(-1, self.config.chunk_size, -1))
+        return self.model.expert_input_guidance(sum(parts)) if parts else nullcontext()
+
     def _as_velocity(self, guidance: Tensor) -> Tensor:
         """G_t W_out^T padded to max_action_dim: the velocity offset of ``wrench_injection=velocity``."""
         return F.linear(guidance, self.model.action_out_proj.weight.float())
@@ -331,12 +348,13 @@ class TorlReferencePolicy(PI05Policy):
         x_t = s * noise + (1 - s) * x
         u_t = noise - x
         if self.config.wrench_injection_effective == "expert_input":
-            return F.mse_loss(u_t, self._expert_input_velocity(batch, x_t, time), reduction="none")
+            return self._element_loss(u_t, self._expert_input_velocity(batch, x_t, time))
         images, img_masks = self._preprocess_images(batch)
         tokens, masks = batch[OBS_LANGUAGE_TOKENS], batch[OBS_LANGUAGE_ATTENTION_MASK]
         model = self.model
         prefix_embs, prefix_pad, prefix_att = model.embed_prefix(images, img_masks, tokens, masks)
-        suffix_embs, suffix_pad, suffix_att, adarms_cond = model.embed_suffix(x_t, time)
+        with self._expert_input(batch, None):  # G_t is read from this pass's prefix output: velocity only
+            suffix_embs, suffix_pad, suffix_att, adarms_cond = model.embed_suffix(x_t, time)
         if (
             model.paligemma_with_expert.paligemma.model.language_model.layers[0].self_attn.q_proj.weight.dtype
             == torch.bfloat16
@@ -367,14 +385,26 @@ class TorlReferencePolicy(PI05Policy):
         guidance, _ = self._guidance(prefix_out, prefix_pad, batch)
         if guidance is not None:
             v_t = v_t + self._as_velocity(guidance)
-        return F.mse_loss(u_t, v_t, reduction="none")
+        return self._element_loss(u_t, v_t)
+
+    def _element_loss(self, target: Tensor, prediction: Tensor) -> Tensor:
+        """Per-element loss (B, H, max_action_dim): the flow's squared velocity error, or for
+        ``action_objective=regression`` the absolute error of the one-pass prediction (ACT's L1)."""
+        if self.config.action_objective == "regression":
+            return F.l1_loss(prediction, target, reduction="none")
+        return F.mse_loss(prediction, target, reduction="none")
+
+    def _regression_input(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """(noise, time) of ``action_objective=regression``: zero noise at flow time 1, so x_1 = 0 and the target
+        velocity u = noise - x is -x; one Euler step from 0 (dt = -1) then returns the prediction itself."""
+        return torch.zeros_like(x), torch.ones(x.shape[0], dtype=torch.float32, device=x.device)
 
     def _expert_input_velocity(self, batch, x_t: Tensor, time: Tensor) -> Tensor:
         """v(x_s, s) with G_t on the expert's input tokens: the prefix pass first (G_t reads its output), then
         LeRobot's ``denoise_step`` over the prefix KV cache, as at inference (the same attention as the joint pass)."""
         prefix, valid, past_key_values = self.prefix_features(batch)
         guidance, _ = self._guidance(prefix, valid, batch)
-        with self.model.expert_input_guidance(guidance):
+        with self._expert_input(batch, guidance):
             return self.model.denoise_step(
                 prefix_pad_masks=valid, past_key_values=past_key_values, x_t=x_t, timestep=time
             )
@@ -386,8 +416,13 @@ class TorlReferencePolicy(PI05Policy):
         noise: Tensor | None = None,
         time: Tensor | None = None,
     ) -> tuple[Tensor, dict]:
-        """L = masked mean action MSE + lambda_w * masked mean future-wrench MSE (paper App. A.3, docs/reference.md)."""
+        """L = masked mean action MSE + lambda_w * masked mean future-wrench MSE (paper App. A.3, docs/reference.md).
+
+        With ``action_objective=regression`` the terms are L1 errors of the one-pass prediction and ``noise`` /
+        ``time`` are ignored."""
         x = self.joint_target(batch)
+        if self.config.action_objective == "regression":
+            noise, time = self._regression_input(x)
         noise = self.model.sample_noise(x.shape, x.device) if noise is None else noise
         time = self.model.sample_time(x.shape[0], x.device) if time is None else time
         losses = self.flow_losses(batch, x, noise, time)
@@ -466,23 +501,21 @@ class TorlReferencePolicy(PI05Policy):
         """One reference-model query: action chunk, future wrench and the features Stage II reuses.
 
         ``batch`` is a preprocessed batch (after the policy preprocessor). ``noise`` (B, H, max_action_dim)
-        fixes the flow's starting point (same noise -> same output). ``token_encoder`` (a trained, frozen
-        ``VLATokenEncoder``) adds z_vla.
+        fixes the flow's starting point (same noise -> same output; ignored by ``action_objective=regression``).
+        ``token_encoder`` (a trained, frozen ``VLATokenEncoder``) adds z_vla.
         """
         self.eval()
         prefix, valid, past_key_values = self.prefix_features(batch)
         guidance, z_tac = self._guidance(prefix, valid, batch)
         injection = self.config.wrench_injection_effective
         guidance_v = self._as_velocity(guidance) if injection == "velocity" else None
-        on_expert_input = (
-            self.model.expert_input_guidance(guidance) if injection == "expert_input" else nullcontext()
-        )
         bsize = prefix.shape[0]
-        if noise is None:
-            noise = self.model.sample_noise(
-                (bsize, self.config.chunk_size, self.config.max_action_dim), prefix.device
-            )
-            noise = noise * self.config.inference_noise_scale
+        shape = (bsize, self.config.chunk_size, self.config.max_action_dim)
+        num_steps = self.config.num_inference_steps
+        if self.config.action_objective == "regression":
+            noise, num_steps = torch.zeros(shape, device=prefix.device), 1  # see _regression_input
+        elif noise is None:
+            noise = self.model.sample_noise(shape, prefix.device) * self.config.inference_noise_scale
 
         def velocity(x_t, timestep):
             v_t = self.model.denoise_step(
@@ -490,11 +523,11 @@ class TorlReferencePolicy(PI05Policy):
             )
             return v_t if guidance_v is None else v_t + guidance_v
 
-        with on_expert_input:
+        with self._expert_input(batch, guidance):
             x = euler_integrate(
                 velocity,
                 noise,
-                self.config.num_inference_steps,
+                num_steps,
                 rtc_processor=self.rtc_processor,
                 rtc_enabled=self._rtc_enabled(),
                 inference_delay=rtc_kwargs.get("inference_delay"),
