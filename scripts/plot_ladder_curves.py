@@ -48,7 +48,11 @@ RUNS_PER_HORIZON = {
     "R1 egg torl, 64 px, squeeze_loss_weight=10, seed 1": "train_log_r1sq10s1_egg.txt",
     "R1 egg torl, 64 px, wide vision tower, 4000 steps": "train_log_r3vis_egg.txt",
     "R1 egg torl, 64 px, state_token_init=ordinal, 4000 steps": "train_log_r3ord_egg.txt",
+    "R1 egg torl, 64 px, small_head_dim=32 (stopped)": "train_log_r4hd32_egg.txt",
+    "R1 egg torl, 64 px, state_to_expert, 4000 steps": "train_log_r4s2e_egg.txt",
+    "R1 cup torl, 64 px, state_to_expert": "train_log_r4s2e_cup.txt",
 }
+# not plotted: action_objective=regression (train_log_r4reg_egg.txt) logs an L1 loss, not the flow's MSE
 STEP_LINE = re.compile(r"step:\S+ .*action_loss:(?P<loss>[\d.]+)")
 LOG_FREQ = 100  # every run logged with --log_freq=100; LeRobot rounds the printed step (1.1K -> "1K")
 
