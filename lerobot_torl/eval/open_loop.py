@@ -130,6 +130,11 @@ def _frame_candidates(policy, dataset, dataset_root: str | Path, frame_set: str)
     return table["index"][chosen]
 
 
+def pick_frames(candidates: np.ndarray, frames: int, seed: int) -> np.ndarray:
+    """``frames`` distinct frame indices drawn from ``candidates`` (all of them if fewer), the same for the same seed."""
+    return np.random.default_rng(seed).choice(candidates, size=min(frames, len(candidates)), replace=False)
+
+
 def _preprocessed(actor, item: dict, copies: int = 1) -> dict:
     """One dataset frame through the policy's preprocessor, repeated ``copies`` times along the batch."""
     import torch
@@ -157,8 +162,7 @@ def open_loop_report(
     actor, dataset = _load(policy_path, dataset_root, device)
     policy = actor.policy
     candidates = _frame_candidates(policy, dataset, dataset_root, frame_set)
-    rng = np.random.default_rng(seed)
-    picks = rng.choice(candidates, size=min(frames, len(candidates)), replace=False)
+    picks = pick_frames(candidates, frames, seed)
     steps = policy.config.n_action_steps
     first, chunk, spread, gap = [], [], [], []
     generator = torch.Generator().manual_seed(seed)
@@ -215,8 +219,7 @@ def wrench_effect_report(
     if not policy.config.uses_wrench:
         raise ValueError(f"{policy_path}: fusion={policy.config.fusion} reads no wrench")
     candidates = _frame_candidates(policy, dataset, dataset_root, frame_set)
-    rng = np.random.default_rng(seed)
-    picks = rng.choice(candidates, size=min(frames, len(candidates)), replace=False)
+    picks = pick_frames(candidates, frames, seed)
     episode_start = np.asarray(dataset.meta.episodes["dataset_from_index"])
     steps = policy.config.n_action_steps
     shape = (2, policy.config.chunk_size, policy.config.max_action_dim)  # own-wrench draw 0 and 1

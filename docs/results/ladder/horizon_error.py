@@ -21,6 +21,8 @@ import torch
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
+from lerobot_torl.eval.open_loop import pick_frames
+
 HORIZON_STEPS = (0, 4, 9, 19, 29, 49)
 
 
@@ -58,7 +60,7 @@ def horizon_rows(root, config, predict, swap_images=False):
     dataset = LeRobotDataset(
         "local/horizon", root=root, delta_timestamps=resolve_delta_timestamps(config, meta)
     )
-    picks = np.random.default_rng(0).choice(np.arange(len(dataset)), size=64, replace=False)
+    picks = pick_frames(np.arange(len(dataset)), 64, seed=0)
     dot, norm, errors = 0.0, 0.0, []
     for index, other in zip(picks, np.roll(picks, 1), strict=True):
         item = dataset[int(index)]

@@ -394,10 +394,11 @@ class TorlReferencePolicy(PI05Policy):
             return F.l1_loss(prediction, target, reduction="none")
         return F.mse_loss(prediction, target, reduction="none")
 
-    def _regression_input(self, x: Tensor) -> tuple[Tensor, Tensor]:
+    @staticmethod
+    def _regression_input(shape: tuple[int, ...], device) -> tuple[Tensor, Tensor]:
         """(noise, time) of ``action_objective=regression``: zero noise at flow time 1, so x_1 = 0 and the target
         velocity u = noise - x is -x; one Euler step from 0 (dt = -1) then returns the prediction itself."""
-        return torch.zeros_like(x), torch.ones(x.shape[0], dtype=torch.float32, device=x.device)
+        return torch.zeros(shape, device=device), torch.ones(shape[0], dtype=torch.float32, device=device)
 
     def _expert_input_velocity(self, batch, x_t: Tensor, time: Tensor) -> Tensor:
         """v(x_s, s) with G_t on the expert's input tokens: the prefix pass first (G_t reads its output), then
@@ -422,7 +423,7 @@ class TorlReferencePolicy(PI05Policy):
         ``time`` are ignored."""
         x = self.joint_target(batch)
         if self.config.action_objective == "regression":
-            noise, time = self._regression_input(x)
+            noise, time = self._regression_input(x.shape, x.device)
         noise = self.model.sample_noise(x.shape, x.device) if noise is None else noise
         time = self.model.sample_time(x.shape[0], x.device) if time is None else time
         losses = self.flow_losses(batch, x, noise, time)
@@ -513,7 +514,7 @@ class TorlReferencePolicy(PI05Policy):
         shape = (bsize, self.config.chunk_size, self.config.max_action_dim)
         num_steps = self.config.num_inference_steps
         if self.config.action_objective == "regression":
-            noise, num_steps = torch.zeros(shape, device=prefix.device), 1  # see _regression_input
+            (noise, _), num_steps = self._regression_input(shape, prefix.device), 1
         elif noise is None:
             noise = self.model.sample_noise(shape, prefix.device) * self.config.inference_noise_scale
 
