@@ -10,11 +10,11 @@ encoder (``torl-token-encoder``) -> stage estimator (``torl-stage``) -> online r
 from the latch reference with the scripted supervisor (``torl-online``) -> the deployable ``torl`` policy
 (``torl-deploy``) -> the protocol on held-out seeds (``torl-eval protocol``) -> ``demo_output/report.md``.
 
-``--from_scratch=true`` first trains every reference with the shipped recipe (per subtask ``RECIPE_EPISODES``
-demonstrations of the teleoperation-like expert, ``lerobot-train`` fusion=torl and fusion=none for
-``recipe_steps``, the execution settings of the shipped checkpoints) and runs the rest from those; on the
-2-core CPU box that is hours, not minutes (docs/reference.md, "Learnability ladder"). The numbers are whatever
-the run measures; the report states the budget and the wall time of every stage.
+``--from_scratch=true`` first trains every reference with its subtask's shipped recipe (``RECIPES``: the
+demonstrations, ``lerobot-train`` flags and budget, the checkpoint kept and its execution settings, as the model
+cards give them; fusion=torl and the fusion=none peer alike) and runs the rest from those; on the 2-core CPU box
+that is hours, not minutes (docs/reference.md, "Learnability ladder"). The numbers are whatever the run
+measures; the report states the budget and the wall time of every stage.
 """
 
 from __future__ import annotations
@@ -34,15 +34,69 @@ FUSIONS = ("torl", "none")
 # The shipped references: models/latchbox/<MODEL_TASK_NAMES[task]>_<fusion> (a repository folder, not package data).
 MODELS_ROOT = Path(__file__).resolve().parents[1] / "models" / "latchbox"
 MODEL_TASK_NAMES = {"coffee_cup": "cup", "latch": "latch", "egg": "egg"}
-# How the shipped references were trained and are run (their model cards): the teleoperation-like expert's
-# demonstrations from seed RECIPE_SEED at RECIPE_IMAGE_SIZE; scored executing whole chunks (n_action_steps =
-# chunk) with the settings below written into config.json by scripts/ship_model.py.
+# Every shipped reference's demonstrations come from seed RECIPE_SEED at RECIPE_IMAGE_SIZE, and it is scored
+# executing whole chunks (n_action_steps = chunk, the flow's central sample), written into config.json by
+# scripts/ship_model.py.
 RECIPE_SEED = 2000
 RECIPE_IMAGE_SIZE = (48, 64)
-RECIPE_EXECUTION = {
-    "torl": ("inference_noise_scale=0.0", "contact_n_action_steps=5"),
-    "none": ("inference_noise_scale=0.0",),  # touch-blind: no contact re-planning
-}
+RECIPE_CHUNK = 50
+WIDE_SMALL_BACKBONE = (
+    "--policy.small_vlm_width=128",
+    "--policy.small_vlm_mlp_dim=256",
+    "--policy.small_expert_width=128",
+    "--policy.small_expert_mlp_dim=256",
+)
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """How one subtask's shipped reference was made (its model card under models/latchbox/); what
+    --from_scratch=true reruns for fusion=torl and, with the same data and flags, for the fusion=none peer."""
+
+    episodes: int  # demonstrations recorded for training
+    record_flags: tuple[str, ...]  # torl-sim record flags beyond task, size, seed and count
+    policy_flags: tuple[str, ...]  # lerobot-train --policy.* flags beyond those every recipe shares
+    steps: int  # the learning-rate schedule's length (--steps)
+    kept_step: int  # the checkpoint shipped: the end of the schedule, or an earlier one that scored higher
+    contact_replanning: bool  # fusion=torl re-plans every 5 steps in contact (touch-blind peers never do)
+    seconds_per_step: float  # measured on the 2-core CPU box, one torch thread: the stage estimates
+
+    def execution(self, fusion: str) -> tuple[str, ...]:
+        replan = self.contact_replanning and fusion == "torl"
+        return (f"n_action_steps={RECIPE_CHUNK}", "inference_noise_scale=0.0") + (
+            ("contact_n_action_steps=5",) if replan else ()
+        )
+
+
+# latch_torl / latch_none: teleoperation-like demonstrations at 32 px (the card's recipe). egg_torl: clean-expert
+# demonstrations with DART-style execution noise, 64 px, the wider small backbone, per-horizon delta units and the
+# state on the action expert, kept at 2000 of 4000 steps (later checkpoints scored lower). No cup recipe reaches
+# the bar yet (docs/reference.md); the cup trains with the egg's, the best one measured on it. The fusion=none
+# peer gets its torl's budget (the shipped latch_none is the 4000-step run; latch_torl's card scores both).
+_LATCH_RECIPE = Recipe(
+    episodes=60,
+    record_flags=(),
+    policy_flags=("--policy.image_resolution=[32,32]",),
+    steps=8000,
+    kept_step=8000,
+    contact_replanning=True,
+    seconds_per_step=0.3,
+)
+_CORRECTIVE_64PX_RECIPE = Recipe(
+    episodes=100,
+    record_flags=("--clean_expert=true", "--execution_noise=0.01"),
+    policy_flags=(
+        "--policy.image_resolution=[64,64]",
+        *WIDE_SMALL_BACKBONE,
+        "--policy.delta_scale=per_horizon",
+        "--policy.state_to_expert=true",
+    ),
+    steps=4000,
+    kept_step=2000,
+    contact_replanning=False,
+    seconds_per_step=0.8,
+)
+RECIPES = {"coffee_cup": _CORRECTIVE_64PX_RECIPE, "latch": _LATCH_RECIPE, "egg": _CORRECTIVE_64PX_RECIPE}
 
 
 def shipped_reference(task: str, fusion: str) -> Path | None:
@@ -55,8 +109,6 @@ def shipped_reference(task: str, fusion: str) -> Path | None:
 class Preset:
     name: str
     episodes_per_task: int  # scripted demonstrations per subtask for the dataset tools and the estimator
-    recipe_episodes: int  # demonstrations per subtask a reference is trained on (--from_scratch=true)
-    recipe_steps: int  # lerobot-train steps per reference (--from_scratch=true)
     batch_size: int
     token_encoder_steps: int
     stage_epochs: int
@@ -65,10 +117,6 @@ class Preset:
     online_total_chunks: int
     online_variants: tuple[str, ...]
     trials: int  # protocol trials per task and method (the paper uses 30)
-    policy_chunk: int = 50  # H
-    policy_n_action_steps: int = (
-        10  # K during training (lerobot-train logs and checkpoints); RECIPE_EXECUTION scores
-    )
     # How torl-online routes the refiner: the stage estimator + gate (as deployed), or the twin's stage label
     # where the preset's estimator is too briefly trained to be confident (quick: 2 epochs; pipeline check only).
     online_routing: str = "estimator"
@@ -77,12 +125,10 @@ class Preset:
 PRESETS = {
     # Sized for <= 45 minutes on the 2-core CPU box from the shipped references: the learner runs ~11
     # updates/s, the sim with three cameras ~30 ms per step; --from_scratch=true adds the ladder's training
-    # runs (~40 min per 8000-step reference, docs/reference.md).
+    # runs (RECIPES).
     "default": Preset(
         "default",
         episodes_per_task=12,
-        recipe_episodes=60,
-        recipe_steps=8000,
         batch_size=8,
         token_encoder_steps=300,
         stage_epochs=30,
@@ -95,8 +141,6 @@ PRESETS = {
     "quick": Preset(
         "quick",
         episodes_per_task=1,
-        recipe_episodes=1,
-        recipe_steps=6,
         batch_size=2,
         token_encoder_steps=4,
         stage_epochs=2,
@@ -105,7 +149,6 @@ PRESETS = {
         online_total_chunks=8,
         online_variants=("torl",),
         trials=1,
-        policy_chunk=20,
         online_routing="ground_truth",
     ),
 }
@@ -136,23 +179,28 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
             "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE"),
         },
     )
-    episodes = preset.recipe_episodes if from_scratch else preset.episodes_per_task
+    # --from_scratch=true records each recipe's training demonstrations; they also feed the dataset tools and
+    # the estimator. Otherwise a few teleoperation-like ones per subtask do.
+    episodes = {
+        task: RECIPES[task].episodes if from_scratch else preset.episodes_per_task for task in SUBTASKS
+    }
     record = [
         python_cli(
             "torl-sim",
             "record",
             f"--env.task={task}",
-            f"--dataset.num_episodes={episodes}",
+            f"--dataset.num_episodes={episodes[task]}",
             f"--dataset.root={data / task}",
             f"--env.observation_height={h}",
             f"--env.observation_width={w}",
             f"--seed={RECIPE_SEED}",
             f"--dataset.repo_id=local/demo_{task}",
             "--overwrite=true",
+            *(RECIPES[task].record_flags if from_scratch else ()),
         )
         for task in SUBTASKS
     ]
-    pipeline.add("record scripted demonstrations", record, estimate_s=60 + 7 * episodes * 3)
+    pipeline.add("record scripted demonstrations", record, estimate_s=60 + 7 * sum(episodes.values()))
     merged = data / "demos"
     pipeline.add(
         "merge, validate and plot the dataset",
@@ -176,7 +224,7 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 "torl-dataset",
                 "plot",
                 f"--dataset.root={merged}",
-                f"--episode_index={episodes}",
+                f"--episode_index={episodes['coffee_cup']}",  # the first latch demonstration
                 f"--output_path={out / 'plots' / 'latch_demo_wrench.png'}",
             ),
         ],
@@ -192,8 +240,10 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
             for fusion in FUSIONS
         }
         for task in SUBTASKS:
+            recipe = RECIPES[task]
             for fusion in FUSIONS:
                 run_dir = train / f"{MODEL_TASK_NAMES[task]}_{fusion}"
+                kept = run_dir / "checkpoints" / f"{recipe.kept_step:06d}" / "pretrained_model"
                 pipeline.add(
                     f"train {task} reference fusion={fusion}",
                     [
@@ -205,17 +255,17 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                             f"--policy.fusion={fusion}",
                             "--policy.device=cpu",
                             "--policy.push_to_hub=false",
-                            f"--policy.chunk_size={preset.policy_chunk}",
-                            f"--policy.n_action_steps={preset.policy_n_action_steps}",
-                            "--policy.image_resolution=[32,32]",
+                            f"--policy.chunk_size={RECIPE_CHUNK}",
+                            "--policy.n_action_steps=10",
                             "--policy.num_inference_steps=5",
+                            *recipe.policy_flags,
                             f"--dataset.repo_id=local/demo_{task}",
                             f"--dataset.root={data / task}",
                             f"--output_dir={run_dir}",
-                            f"--steps={preset.recipe_steps}",
+                            f"--steps={recipe.steps}",
                             f"--batch_size={preset.batch_size}",
-                            f"--save_freq={min(1000, preset.recipe_steps)}",
-                            f"--log_freq={max(1, min(100, preset.recipe_steps // 20))}",
+                            "--save_freq=1000",
+                            "--log_freq=100",
                             "--num_workers=1",
                             "--wandb.enable=false",
                             "--seed=0",
@@ -223,14 +273,12 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                         [
                             sys.executable,
                             str(MODELS_ROOT.parents[1] / "scripts" / "ship_model.py"),
-                            f"--policy.path={run_dir / 'checkpoints' / 'last' / 'pretrained_model'}",
+                            f"--policy.path={kept}",
                             f"--output_dir={references[fusion][task]}",
-                            "--set",
-                            f"n_action_steps={preset.policy_chunk}",
-                            *[a for setting in RECIPE_EXECUTION[fusion] for a in ("--set", setting)],
+                            *[a for setting in recipe.execution(fusion) for a in ("--set", setting)],
                         ],
                     ],
-                    estimate_s=30 + preset.recipe_steps / 3.3,
+                    estimate_s=30 + recipe.steps * recipe.seconds_per_step,
                 )
     reference, baseline = references["torl"]["latch"], references["none"]["latch"]
     if reference is None or baseline is None:
@@ -370,7 +418,7 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 f"--dataset.root={merged}",
                 f"--estimator_path={out / 'stage_estimator'}",
                 f"--token_encoder_path={out / 'token_encoder'}",
-                f"--episode_index={episodes}",
+                f"--episode_index={episodes['coffee_cup']}",  # the first latch demonstration
                 f"--output_dir={out / 'plots'}",
             )
         ],
@@ -459,10 +507,14 @@ def _online_summary(variant: str, run_dir: Path) -> str | None:
 
 def _references_paragraph(preset: Preset, from_scratch: bool) -> str:
     if from_scratch:
+        budgets = ", ".join(
+            f"{task} {RECIPES[task].episodes} demonstrations and {RECIPES[task].steps} steps "
+            f"(kept at {RECIPES[task].kept_step})"
+            for task in SUBTASKS
+        )
         return (
-            f"Every reference was trained here from scratch with the shipped recipe: {preset.recipe_episodes} "
-            f"scripted demonstrations per subtask (teleoperation-like expert), {preset.recipe_steps} "
-            f"`lerobot-train` steps at batch {preset.batch_size} per subtask and fusion."
+            "Every reference was trained here from scratch with its subtask's shipped recipe (the model cards; "
+            f"the fusion=none peer with the same data and flags), at batch {preset.batch_size}: {budgets}."
         )
     shipped = [p.name for fusion in FUSIONS for task in SUBTASKS if (p := shipped_reference(task, fusion))]
     return (
@@ -607,8 +659,8 @@ class DemoConfig:
     preset: str | None = None  # default: 'quick' with --quick=true, else 'default'
     output_dir: str = "demo_output"  # the demo's folder (report.md, pipeline.json, data, runs)
     keep: bool = False  # true: do not clear --output_dir before running
-    # true: train every reference with the shipped recipe first instead of starting from models/latchbox
-    # (default preset: six 8000-step trainings, hours on a 2-core CPU)
+    # true: train every reference with its subtask's shipped recipe first instead of starting from
+    # models/latchbox (six trainings of 4000-8000 steps: about 5 hours on the 2-core CPU box)
     from_scratch: bool = False
 
     def __post_init__(self) -> None:
@@ -616,13 +668,10 @@ class DemoConfig:
 
         if self.preset is not None:
             check_choice("--preset", self.preset, sorted(PRESETS))
-        steps = self.resolved_preset.recipe_steps
-        if self.from_scratch and steps < 1000:
-            # Measured: 6-step references end every episode before the latch window, and torl-online stops
-            # on that.
+        if self.from_scratch and self.resolved_preset.name != "default":
             raise ConfigError(
-                f"--from_scratch=true trains references for the preset's {steps} steps, too few to reach "
-                "the latch stage that online refinement needs; use it with the default preset"
+                "--from_scratch=true trains the shipped recipes (RECIPES: hours on a CPU) and runs with the "
+                f"default preset, not --preset={self.resolved_preset.name}"
             )
 
     @property

@@ -14,8 +14,10 @@ from pathlib import Path
 import pytest
 
 from lerobot_torl.demo import (
+    MODEL_TASK_NAMES,
     MODELS_ROOT,
     PRESETS,
+    RECIPES,
     SHIPPED_REFINED,
     SUBTASKS,
     build_pipeline,
@@ -72,19 +74,33 @@ def test_quick_demo_runs_every_stage_and_writes_a_report_with_tables(tmp_path):
         assert re.search(r"\| TORL-VLA \(shipped latch refiner\) \| — \| \d+/1 \| — \|", report)
 
 
-def test_from_scratch_trains_every_reference_with_the_shipped_recipe_and_runs_the_rest_from_them(tmp_path):
-    preset = PRESETS["default"]
-    stages = build_pipeline(preset, tmp_path, from_scratch=True).stages
+def test_from_scratch_trains_every_reference_with_its_subtasks_shipped_recipe_and_runs_the_rest_from_them(
+    tmp_path,
+):
+    stages = build_pipeline(PRESETS["default"], tmp_path, from_scratch=True).stages
     commands = [" ".join(c) for stage in stages for c in stage.commands]
     trains = [c for c in commands if "lerobot-train" in c]
     assert len(trains) == 2 * len(SUBTASKS)
-    for c in trains:
-        assert f"--steps={preset.recipe_steps}" in c and "--policy.type=torl_reference" in c
     record = next(s for s in stages if s.name == "record scripted demonstrations")
-    assert all(f"--dataset.num_episodes={preset.recipe_episodes}" in " ".join(c) for c in record.commands)
-    shipped_here = [c for c in commands if "ship_model.py" in c]
-    assert any("latch_torl" in c and "contact_n_action_steps=5" in c for c in shipped_here)
-    assert not any("latch_none" in c and "contact_n_action_steps" in c for c in shipped_here)  # touch-blind
+    for task in SUBTASKS:
+        recipe = RECIPES[task]
+        recorded = next(" ".join(c) for c in record.commands if f"--env.task={task} " in " ".join(c))
+        assert f"--dataset.num_episodes={recipe.episodes}" in recorded
+        assert all(flag in recorded for flag in recipe.record_flags)
+        for fusion in ("torl", "none"):
+            name = f"{MODEL_TASK_NAMES[task]}_{fusion}"
+            train = next(c for c in trains if f"--output_dir={tmp_path / 'train' / name} " in c)
+            assert f"--policy.fusion={fusion}" in train and f"--steps={recipe.steps}" in train
+            assert all(flag in train for flag in recipe.policy_flags)
+            ship = next(c for c in commands if "ship_model.py" in c and f"references/{name}" in c)
+            assert f"checkpoints/{recipe.kept_step:06d}/pretrained_model" in ship
+            assert ("contact_n_action_steps=5" in ship) == (fusion == "torl" and recipe.contact_replanning)
+    # egg_torl's card: corrective demonstrations, the state on the expert, the 2000-step checkpoint of 4000
+    egg = RECIPES["egg"]
+    assert (
+        "--execution_noise=0.01" in egg.record_flags and "--policy.state_to_expert=true" in egg.policy_flags
+    )
+    assert (egg.steps, egg.kept_step, RECIPES["latch"].kept_step) == (4000, 2000, 8000)
     # everything downstream uses the references trained here, none of the shipped ones
     downstream = [
         c for c in commands if "torl-online" in c or "torl-eval protocol" in c or "torl-deploy" in c
@@ -93,13 +109,13 @@ def test_from_scratch_trains_every_reference_with_the_shipped_recipe_and_runs_th
     assert any(str(tmp_path / "references" / "latch_torl") in c for c in downstream)
 
 
-def test_from_scratch_refuses_a_preset_too_short_to_train_a_reference(capsys):
+def test_from_scratch_refuses_the_quick_preset(capsys):
     from lerobot_torl.demo import main
 
     with pytest.raises(SystemExit) as exit_info:
         main(["--quick=true", "--from_scratch=true", "--output_dir=unused"])
     assert exit_info.value.code == 2
-    assert "--from_scratch=true trains references for the preset's 6 steps" in capsys.readouterr().err
+    assert "runs with the default preset, not --preset=quick" in capsys.readouterr().err
 
 
 def test_demo_flags_are_draccus_and_the_report_stage_reuses_them(tmp_path, capsys):
@@ -111,7 +127,8 @@ def test_demo_flags_are_draccus_and_the_report_stage_reuses_them(tmp_path, capsy
     dataset = " ".join(
         next(s for s in stages if s.name == "merge, validate and plot the dataset").commands[-1]
     )
-    assert "plot --dataset.root=" in dataset and "--episode_index=60 --output_path=" in dataset
+    first_latch = RECIPES["coffee_cup"].episodes  # the merged dataset's first latch demonstration
+    assert "plot --dataset.root=" in dataset and f"--episode_index={first_latch} --output_path=" in dataset
     for argv, message in (
         (["--out", "x"], "unrecognized arguments: --out x"),
         (["--preset=fast"], "--preset='fast' is not one of ['default', 'quick']"),

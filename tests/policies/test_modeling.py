@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from contextlib import nullcontext
+from unittest import mock
+
 import numpy as np
 import pytest
 import torch
@@ -762,3 +765,38 @@ def test_state_to_expert_gives_the_expert_the_continuous_state_the_prompt_bins(i
     unused = [n for n, p in fed.named_parameters() if p.requires_grad and p.grad is None]
     assert not unused, f"parameters without gradient: {unused}"
     assert fed.expert_state_proj.weight.grad.abs().sum() > 0
+
+
+def test_state_to_expert_noise_perturbs_the_experts_state_in_training_only(synthetic_dataset):
+    from lerobot.utils.constants import OBS_STATE
+
+    torch.manual_seed(0)
+    exact, pre, _, _ = build_small(synthetic_dataset, state_to_expert=True)
+    torch.manual_seed(0)
+    noised, _, _, _ = build_small(synthetic_dataset, state_to_expert=True, state_to_expert_noise=0.5)
+    batch = pre(training_batch(synthetic_dataset, exact))
+    zero = torch.zeros(4, exact.config.chunk_size, exact.config.max_action_dim)
+    # deployed (eval mode) the noise is off: the same weights give the same chunk
+    torch.testing.assert_close(
+        noised.predict_action_chunk(batch, noise=zero), exact.predict_action_chunk(batch, noise=zero)
+    )
+
+    # in training, what the expert is given is the projection of a state moved by ~0.5, different every call
+    def added_to_expert(policy):
+        capture = mock.patch.object(policy.model, "expert_input_guidance", side_effect=nullcontext)
+        with capture, policy._expert_input(batch, guidance=None) as offset:
+            return offset
+
+    noised.train()
+    w, b = noised.expert_state_proj.weight, noised.expert_state_proj.bias
+    first, second = added_to_expert(noised), added_to_expert(noised)
+    assert (first - second).abs().max() > 1e-3
+    state = batch[OBS_STATE].float()
+    recovered = torch.linalg.lstsq(w, (first[:, 0] - b).T).solution.T  # the state the expert was given
+    assert 0.2 < (recovered - state).std() < 1.0
+    exact.train()
+    torch.testing.assert_close(added_to_expert(exact)[:, 0], exact.expert_state_proj(state))
+    with pytest.raises(
+        ConfigError, match="--policy.state_to_expert_noise=0.1 .* needs --policy.state_to_expert=true"
+    ):
+        build_small(synthetic_dataset, state_to_expert_noise=0.1)

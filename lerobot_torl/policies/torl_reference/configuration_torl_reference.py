@@ -83,6 +83,11 @@ class TorlReferenceConfig(PI05Config):
     # action token, next to the state bins of the prompt (pi0 gives its expert a state token the same way; pi0.5
     # reads the state from the prompt only). A deviation measured on the learnability ladder (docs/reference.md).
     state_to_expert: bool = False
+    # Std of Gaussian noise added to that continuous state during training only (normalised units, where the
+    # quantile range of each joint spans 2): the expert can still find its way from the state, but not tell one
+    # training frame from its neighbours by it, so fine placement must come from the images and the wrench. 0
+    # feeds the exact state. A deviation measured on the learnability ladder (docs/reference.md).
+    state_to_expert_noise: float = 0.0
 
     # --- wrench modules (paper App. A.3, docs/reference.md) -------------------------------------------------
     # "torl": TORL-VLA (history token, late fusion, soft MoE, horizon projection, zero-init bypass).
@@ -192,6 +197,12 @@ class TorlReferenceConfig(PI05Config):
             )
         check_range("--policy.contact_force_threshold", self.contact_force_threshold, 0.0, low_open=True)
         check_range("--policy.squeeze_loss_weight", self.squeeze_loss_weight, 0.0, low_open=True)
+        check_range("--policy.state_to_expert_noise", self.state_to_expert_noise, 0.0)
+        if self.state_to_expert_noise > 0 and not self.state_to_expert:
+            raise ConfigError(
+                f"--policy.state_to_expert_noise={self.state_to_expert_noise} perturbs the state fed to the "
+                "expert and needs --policy.state_to_expert=true"
+            )
         if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
             raise ConfigError(
                 f"--policy.temporal_ensemble_coeff={self.temporal_ensemble_coeff} samples a chunk every step and "
