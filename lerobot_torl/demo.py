@@ -70,7 +70,7 @@ class Recipe:
 
 # latch_torl / latch_none: teleoperation-like demonstrations at 32 px (the card's recipe). egg_torl: clean-expert
 # demonstrations with DART-style execution noise, 64 px, the wider small backbone, per-horizon delta units and the
-# state on the action expert, kept at 2000 of 4000 steps (later checkpoints scored lower). No cup recipe reaches
+# state on the action expert (noised in training), kept at 2000 of 4000 steps. No cup recipe reaches
 # the bar yet (docs/reference.md); the cup trains with the egg's, the best one measured on it. The fusion=none
 # peer gets its torl's budget (the shipped latch_none is the 4000-step run; latch_torl's card scores both).
 _LATCH_RECIPE = Recipe(
@@ -90,6 +90,7 @@ _CORRECTIVE_64PX_RECIPE = Recipe(
         *WIDE_SMALL_BACKBONE,
         "--policy.delta_scale=per_horizon",
         "--policy.state_to_expert=true",
+        "--policy.state_to_expert_noise=0.05",
     ),
     steps=4000,
     kept_step=2000,
