@@ -185,6 +185,7 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
     episodes = {
         task: RECIPES[task].episodes if from_scratch else preset.episodes_per_task for task in SUBTASKS
     }
+    first_latch_episode = episodes["coffee_cup"]  # in the merged dataset, cup episodes come first
     record = [
         python_cli(
             "torl-sim",
@@ -225,7 +226,7 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 "torl-dataset",
                 "plot",
                 f"--dataset.root={merged}",
-                f"--episode_index={episodes['coffee_cup']}",  # the first latch demonstration
+                f"--episode_index={first_latch_episode}",
                 f"--output_path={out / 'plots' / 'latch_demo_wrench.png'}",
             ),
         ],
@@ -419,7 +420,7 @@ def build_pipeline(preset: Preset, out: Path, from_scratch: bool = False) -> Pip
                 f"--dataset.root={merged}",
                 f"--estimator_path={out / 'stage_estimator'}",
                 f"--token_encoder_path={out / 'token_encoder'}",
-                f"--episode_index={episodes['coffee_cup']}",  # the first latch demonstration
+                f"--episode_index={first_latch_episode}",
                 f"--output_dir={out / 'plots'}",
             )
         ],

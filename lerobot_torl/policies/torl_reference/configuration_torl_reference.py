@@ -84,9 +84,9 @@ class TorlReferenceConfig(PI05Config):
     # reads the state from the prompt only). A deviation measured on the learnability ladder (docs/reference.md).
     state_to_expert: bool = False
     # Std of Gaussian noise added to that continuous state during training only (normalised units, where the
-    # quantile range of each joint spans 2): the expert can still find its way from the state, but not tell one
-    # training frame from its neighbours by it, so fine placement must come from the images and the wrench. 0
-    # feeds the exact state. A deviation measured on the learnability ladder (docs/reference.md).
+    # quantile range of each joint spans 2): the expert can still find its way from the state, but cannot key its
+    # chunk on each training frame's exact state. 0 feeds the exact state. A deviation measured on the
+    # learnability ladder (docs/reference.md: it made the chunks hold under K = 10 re-planning, not use the images).
     state_to_expert_noise: float = 0.0
 
     # --- wrench modules (paper App. A.3, docs/reference.md) -------------------------------------------------
