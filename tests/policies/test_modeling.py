@@ -115,6 +115,27 @@ def test_delta_round_trip_is_identity(small_policy_bundle, synthetic_dataset):
     assert not torch.allclose(delta, batch["action"], atol=1e-2)  # deltas are not the absolute chunk
 
 
+def test_gripper_delta_false_models_the_gripper_as_its_absolute_command(synthetic_dataset):
+    """The joints stay deltas from the query state; the gripper channel is the normalised command itself, whatever
+    the state, and the round trip gives the chunk back (per_horizon units, where the gripper's is the action's)."""
+    policy, pre, _, _ = build_small(synthetic_dataset, delta_scale="per_horizon", gripper_delta=False)
+    batch = pre(training_batch(synthetic_dataset, policy, (5, 33)))
+    state = batch["observation.state"]
+    delta = policy.to_delta(batch["action"], state)
+    torch.testing.assert_close(delta[..., 6], batch["action"][..., 6], rtol=0, atol=1e-5)
+    moved = state.clone()
+    moved[:, :6] += 0.3
+    moved[:, 6] -= 0.3
+    shifted = policy.to_delta(batch["action"], moved)
+    torch.testing.assert_close(shifted[..., 6], delta[..., 6], rtol=0, atol=1e-6)
+    # the joints still follow the state
+    assert not torch.allclose(shifted[..., :6], delta[..., :6], atol=1e-2)
+    normalised, _ = policy.from_delta(delta, state)
+    torch.testing.assert_close(normalised, batch["action"], rtol=0, atol=1e-5)
+    paper, _, _, _ = build_small(synthetic_dataset, delta_scale="per_horizon")
+    assert not torch.allclose(paper.to_delta(batch["action"], state)[..., 6], delta[..., 6], atol=1e-2)
+
+
 def test_per_horizon_delta_scale_divides_step_h_by_its_own_std_and_survives_save_load(
     synthetic_dataset, tmp_path
 ):

@@ -148,6 +148,11 @@ class TorlReferenceConfig(PI05Config):
     # the checkpoint), so the first steps, which are small but are the ones executed first, are modelled as
     # finely as the last (docs/reference.md, learnability ladder: a deviation the paper does not describe).
     delta_scale: str = "action"
+    # True: the gripper command is a delta from the measured opening like the joints (the paper's 7-D delta chunk).
+    # False: the gripper is modelled as an absolute opening in the action's own normalisation, the joints still as
+    # deltas (LeRobot pi0.5's relative_exclude_joints=["gripper"] convention): a held grip is then one target value,
+    # not "this much past what the pads measure". A deviation measured on the learnability ladder (docs/reference.md).
+    gripper_delta: bool = True
     # How the joint variable (delta chunk [+ future wrench]) is learnt. "flow": pi0.5's flow matching (the paper).
     # "regression": the same backbone, expert and heads predict it in one pass from a fixed input (flow time 1,
     #   zero noise: the chunk tokens carry no sample), trained with ACT's L1 loss; sampling is that one pass, so

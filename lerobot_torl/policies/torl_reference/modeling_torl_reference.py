@@ -213,8 +213,15 @@ class TorlReferencePolicy(PI05Policy):
         """Normalised absolute chunk (B, H, 7) -> rad / m."""
         return actions * self.action_scale + self.action_offset
 
+    def _absolute_dims(self) -> Tensor:
+        """(7,) bool: the dimensions modelled as absolute commands, not deltas (``config.gripper_delta``)."""
+        absolute = torch.zeros(STATE_DIM, dtype=torch.bool, device=self.action_scale.device)
+        absolute[GRIPPER_INDEX] = not self.config.gripper_delta
+        return absolute
+
     def _delta_unit(self, horizon: int) -> Tensor:
-        """(7,) or (horizon, 7): what one unit of the delta chunk is in rad / m (``config.delta_scale``)."""
+        """(7,) or (horizon, 7): what one unit of the delta chunk is in rad / m (``config.delta_scale``); an absolute
+        dimension's unit is the action's normalisation scale."""
         if self.config.delta_scale == "action":
             return self.action_scale
         if torch.isnan(self.delta_unit).any():
@@ -222,18 +229,23 @@ class TorlReferencePolicy(PI05Policy):
                 "torl_reference with --policy.delta_scale=per_horizon has no delta statistics (built "
                 "without dataset_meta and not loaded from a checkpoint)"
             )
-        return self.delta_unit[:horizon]
+        return torch.where(self._absolute_dims(), self.action_scale, self.delta_unit[:horizon])
+
+    def _delta_origin(self, state: Tensor) -> Tensor:
+        """(B, 1, 7) rad / m the chunk is measured from: the query state, the action's centre on an absolute dim."""
+        return torch.where(self._absolute_dims(), self.action_offset, self._state_raw(state))[:, None]
 
     def to_delta(self, actions: Tensor, state: Tensor) -> Tensor:
-        """Normalised absolute chunk (B, H, 7) -> delta chunk relative to the query state (``config.delta_scale``)."""
+        """Normalised absolute chunk (B, H, 7) -> delta chunk relative to the query state (``config.delta_scale``);
+        with ``gripper_delta=False`` the gripper channel is its normalised absolute command."""
         self._check_stats("action", "state")
         raw = self._action_raw(actions)
-        return (raw - self._state_raw(state)[:, None]) / self._delta_unit(actions.shape[1])
+        return (raw - self._delta_origin(state)) / self._delta_unit(actions.shape[1])
 
     def from_delta(self, delta: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Delta chunk -> (normalised absolute chunk, absolute chunk in rad / m)."""
         self._check_stats("action", "state")
-        raw = delta * self._delta_unit(delta.shape[1]) + self._state_raw(state)[:, None]
+        raw = delta * self._delta_unit(delta.shape[1]) + self._delta_origin(state)
         return (raw - self.action_offset) / self.action_scale, raw
 
     # --- wrench input ------------------------------------------------------------------------------------
