@@ -13,35 +13,27 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.numpy import load_file
 
 from lerobot_torl.rl.refiner.context import context_shapes
 from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
-
-
-def replay_columns(run: Path) -> dict[str, np.ndarray]:
-    shards = sorted((run / "replay").glob("shard-*.safetensors"))
-    if not shards:
-        raise FileNotFoundError(f"{run / 'replay'}: no replay shards (not a torl-online output directory)")
-    columns: dict[str, list[np.ndarray]] = {}
-    for shard in shards:
-        for name, values in load_file(shard).items():
-            columns.setdefault(name, []).append(values)
-    return {name: np.concatenate(parts) for name, parts in columns.items()}
+from lerobot_torl.rl.refiner.replay import ChunkReplay
 
 
 def main() -> None:
-    print("| run | checkpoint | chunks | median abs(A_phi - A_ref), joints 1-6 (rad) | gripper median / p90 (mm) |")
+    print(
+        "| run | checkpoint | chunks | median abs(A_phi - A_ref), joints 1-6 (rad) | gripper median / p90 (mm) |"
+    )
     print("|---|---|---|---|---|")
     for run in map(Path, sys.argv[1:]):
-        columns = replay_columns(run)
-        valid = columns["step_valid"].astype(bool)
+        replay = ChunkReplay.load(run / "replay")
+        valid = replay.column("step_valid").astype(bool)
+        a_ref = replay.column("a_ref")
         for checkpoint in sorted((run / "checkpoints").iterdir()):
             actor, normalizer, cfg = load_actor(checkpoint)
-            context = {name: torch.as_tensor(columns[name]) for name in context_shapes(cfg.dims)}
+            context = {name: torch.as_tensor(replay.column(name)) for name in context_shapes(cfg.dims)}
             with torch.no_grad():
                 chunk = policy_chunk(actor, normalizer, context).numpy()
-            error = np.abs(chunk - columns["a_ref"])
+            error = np.abs(chunk - a_ref)
             joints = ", ".join(f"{np.median(error[..., d][valid]):.4f}" for d in range(6))
             gripper = error[..., 6][valid] * 1000
             print(
