@@ -17,7 +17,7 @@ lists them. Exit codes: 0 ok, 1 failed (e.g. not enough successful episodes), 2 
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -100,10 +100,15 @@ class RecordConfig:
     # targets bring a perturbed arm back (DART-style corrective demonstrations; docs/reference.md). 0 = off.
     execution_noise: float = 0.0
     execution_noise_steps: int = 10
+    # m, half-width of a uniform horizontal offset of the expert's cup grasp point (Imperfection.cup_grasp_offset):
+    # demonstrations of carrying an off-centre grasp to the holder. 0 = off; at most 15 mm (the open jaw clears
+    # the cup by 12.5 mm a side)
+    cup_grasp_offset: float = 0.0
 
     def __post_init__(self) -> None:
         _check_task(self.env.task)
         check_range("--execution_noise", self.execution_noise, low=0.0)
+        check_range("--cup_grasp_offset", self.cup_grasp_offset, low=0.0, high=0.015)
         check_range("--execution_noise_steps", self.execution_noise_steps, low=1)
         if self.dataset.root is None:
             raise ConfigError("--dataset.root is required: the dataset directory to write")
@@ -229,7 +234,8 @@ def run_record(cfg: RecordConfig) -> int:
         include_taxels=cfg.taxels,
     )
     env = _make_env(task, image_size, cfg.taxels, realism=cfg.env.sensor_realism, randomize=cfg.env.randomize)
-    expert = ScriptedExpert(task, Imperfection.none() if cfg.clean_expert else Imperfection())
+    imperfection = Imperfection.none() if cfg.clean_expert else Imperfection()
+    expert = ScriptedExpert(task, replace(imperfection, cup_grasp_offset=cfg.cup_grasp_offset))
     repo_id = cfg.repo_id
     saved, attempts, failures = 0, 0, {}
     progress = tqdm(total=episodes, desc=f"record {task}", unit="ep")

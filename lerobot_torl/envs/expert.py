@@ -44,6 +44,9 @@ class Imperfection:
     pause_probability: float = 0.02  # per step: hesitate for 1-4 steps
     force_error: float = 0.15  # relative std of target grip/press forces
     action_noise: float = 0.002  # rad, per-step joint target noise
+    # m, half-width of a uniform offset of the cup grasp point in the horizontal plane, so demonstrations carry
+    # off-centre grasps to the holder (the transfer corrects by the measured in-hand offset); 0 = aim at the cup
+    cup_grasp_offset: float = 0.0
 
     @staticmethod
     def none() -> "Imperfection":
@@ -293,6 +296,9 @@ class ScriptedExpert:
         yaw = float(np.arctan2(cup[1], cup[0]))
         grasp_height = 0.015  # pads 15 mm above the cup centre: little swing, fingers clear of the holder
         grasp = cup + np.array([0, 0, grasp_height]) + self._jitter() * np.array([1, 1, 0.5])
+        # drawn only when on, so every other demonstration keeps its random stream
+        if self.imperfection.cup_grasp_offset > 0:
+            grasp[:2] += self.rng.uniform(-1, 1, 2) * self.imperfection.cup_grasp_offset
         approach = grasp - 0.06 * grasp_rotation(yaw)[:, 2]
         if not self._holding(cup, 2 * lay.cup_radius, radius=0.05):
             self.phase = "cup/approach"

@@ -1,10 +1,13 @@
 """The scripted expert succeeds on >= 90% of seeds per task; the supervisor rescues a stalled policy."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from lerobot_torl.envs.cli import run_episode
 from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
+from lerobot_torl.envs.latchbox_env import ENV_STATE_NAMES
 from lerobot_torl.envs.supervisor import ScriptedSupervisor, SupervisorConfig
 
 SEEDS = range(10)
@@ -44,6 +47,33 @@ def test_imperfection_is_seeded_and_changes_the_demonstration(make_env):
     np.testing.assert_array_equal(noisy_a, noisy_a_again)  # reproducible per seed
     assert np.abs(noisy_a - noisy_b).max() > 1e-3  # different seeds, different demonstrations
     assert np.abs(noisy_a - clean_a).max() > 1e-3
+
+
+def test_cup_grasp_offset_carries_an_off_centre_grasp_to_the_holder(make_env):
+    """The offset moves where the cup sits in the grasp, and the transfer still brings it into the holder."""
+    env = make_env("coffee_cup")
+    names = list(ENV_STATE_NAMES)
+    cup_x = names.index("cup.x")
+
+    def in_hand_offsets(imperfection, seeds):
+        expert = ScriptedExpert("coffee_cup", imperfection)
+        offsets, outcomes = [], []
+
+        def at_lift(obs, action, info, reward, done):
+            if expert.phase == "cup/lift" and len(offsets) < len(outcomes) + 1:
+                cup = obs["environment_state"][cup_x : cup_x + 2]
+                offsets.append(cup - expert.kin.forward(np.asarray(obs["agent_pos"][:6], float))[0][:2])
+
+        for seed in seeds:
+            outcomes.append(run_episode(env, expert, seed, at_lift))
+        return np.array(offsets), outcomes
+
+    seeds = range(2000, 2004)
+    centred, _ = in_hand_offsets(Imperfection.none(), seeds)
+    offset, outcomes = in_hand_offsets(replace(Imperfection.none(), cup_grasp_offset=0.012), seeds)
+    assert [o["is_success"] for o in outcomes] == [True] * len(seeds), [o["failure"] for o in outcomes]
+    assert np.abs(centred - centred.mean(axis=0)).max() < 0.0015  # the clean expert grasps the cup centred
+    assert np.abs(offset - centred).max() > 0.003  # the offset grasps land several mm away from those
 
 
 @pytest.mark.slow
