@@ -5,7 +5,9 @@ the contact threshold) and at the first pinch (both pads above it).
     python docs/results/ladder/touch_vs_start.py TRACE_DIR [TRACE_DIR ...] > touch_vs_start.txt
 
 A policy that localises the object meets it at the same offset whatever its start (slope 0, like the expert); one
-that goes to the nominal place regardless meets it off by minus the start offset (slope -1).
+that goes to the nominal place regardless meets it off by minus the start offset (slope -1). Before any touch, how
+soon the path follows the object: the slope of the tool's position at a few control steps on the start offset (the
+expert ~1 once it is near the object; a path that ignores the object 0).
 """
 
 import sys
@@ -17,12 +19,13 @@ from lerobot_torl.envs.model import SceneLayout
 from lerobot_torl.eval.trace import read_csv
 
 NOMINAL = {"egg": SceneLayout().egg_start, "coffee_cup": SceneLayout().cup_start}
+PATH_STEPS = (25, 50, 60)  # one whole chunk is 50 steps: 60 is 10 steps into the second query
 MOMENTS = {"first touch": False, "first pinch": True}  # either pad / both pads above the contact threshold
 
 
 def report(trace_dir: Path) -> None:
     files = sorted(trace_dir.glob("trace_*_*.csv*"))  # as written, or gzipped as committed
-    task = files[0].name.split("_")[1]
+    task = files[0].name.split(".")[0].removeprefix("trace_").rsplit("_", 1)[0]  # trace_<task>_<seed>
     runs = {"policy": [], "expert": []}
     for path in files:
         traces = read_csv(path)
@@ -49,6 +52,17 @@ def report(trace_dir: Path) -> None:
                 f"({mean[0]:+.1f}, {mean[1]:+.1f}, {mean[2]:+.1f}) mm, sd ({sd[0]:.1f}, {sd[1]:.1f}, {sd[2]:.1f}) mm; "
                 f"against the start offset: {slopes}"
             )
+        path_slopes = []
+        for step in PATH_STEPS:
+            starts, tools = [], []
+            for trace in trials:
+                at = int(np.argmin(np.abs(trace.column("step") - step)))
+                starts.append([trace.column("object_x")[0], trace.column("object_y")[0]])
+                tools.append([trace.column("tcp_x")[at], trace.column("tcp_y")[at]])
+            s, t = np.array(starts), np.array(tools)
+            x, y = (np.polyfit(s[:, k], t[:, k], 1)[0] for k in range(2))
+            path_slopes.append(f"step {step} x {x:+.2f} y {y:+.2f}")
+        print(f"  {run}, path: tool position against the start offset, slope at {'; '.join(path_slopes)}")
 
 
 if __name__ == "__main__":
