@@ -33,13 +33,17 @@ def report(trace_dir: Path) -> None:
             runs[run].append(traces[run])
     print(f"{trace_dir}: {len(files)} trials of {task}")
     for run, trials in runs.items():
+        # each trial's object start offset from its nominal place (x, y), m
+        start_offsets = [
+            np.array([trace.column("object_x")[0], trace.column("object_y")[0]]) - np.array(NOMINAL[task])
+            for trace in trials
+        ]
         for moment, both_pads in MOMENTS.items():
             starts, offsets = [], []
-            for trace in trials:
+            for trace, start in zip(trials, start_offsets):
                 touch = trace.first_touch(both_pads=both_pads)
                 if touch is not None:
-                    start = [trace.column("object_x")[0], trace.column("object_y")[0]]
-                    starts.append(np.array(start) - np.array(NOMINAL[task]))
+                    starts.append(start)
                     offsets.append(touch[1])
             s, t = np.array(starts), np.array(offsets)
             slopes = ", ".join(
@@ -52,14 +56,13 @@ def report(trace_dir: Path) -> None:
                 f"({mean[0]:+.1f}, {mean[1]:+.1f}, {mean[2]:+.1f}) mm, sd ({sd[0]:.1f}, {sd[1]:.1f}, {sd[2]:.1f}) mm; "
                 f"against the start offset: {slopes}"
             )
-        path_slopes = []
+        path_slopes, s = [], np.array(start_offsets)
         for step in PATH_STEPS:
-            starts, tools = [], []
+            tools = []
             for trace in trials:
                 at = int(np.argmin(np.abs(trace.column("step") - step)))
-                starts.append([trace.column("object_x")[0], trace.column("object_y")[0]])
                 tools.append([trace.column("tcp_x")[at], trace.column("tcp_y")[at]])
-            s, t = np.array(starts), np.array(tools)
+            t = np.array(tools)
             x, y = (np.polyfit(s[:, k], t[:, k], 1)[0] for k in range(2))
             path_slopes.append(f"step {step} x {x:+.2f} y {y:+.2f}")
         print(f"  {run}, path: tool position against the start offset, slope at {'; '.join(path_slopes)}")
