@@ -236,3 +236,53 @@ def test_ordinal_state_tokens_refuse_pretrained_weights():
         TorlReferenceConfig(state_token_init="ordinal", pretrained_backbone="lerobot/pi05_base")
     with pytest.raises(ConfigError, match="--policy.state_token_init"):
         TorlReferenceConfig(state_token_init="sorted")
+
+
+def _vision_tower(patch_embedding: str):
+    from lerobot_torl.policies.torl_reference.backbone import TorlBackbone
+
+    torch.manual_seed(0)
+    cfg = TorlReferenceConfig(
+        backbone="small",
+        tokenizer="torl_offline",
+        image_resolution=(64, 64),
+        small_patch_embedding=patch_embedding,
+    )
+    backbone = TorlBackbone(cfg)
+    return backbone, backbone.paligemma_with_expert.paligemma.model.vision_tower
+
+
+def test_conv_stem_gives_siglip_its_token_grid_and_sees_across_patch_borders():
+    _, linear = _vision_tower("linear")
+    backbone, stem = _vision_tower("conv_stem")
+    embed = {
+        name: tower.vision_model.embeddings.patch_embedding for name, tower in (("l", linear), ("s", stem))
+    }
+    pixels = torch.rand(2, 3, 64, 64)
+    assert stem(pixels).last_hidden_state.shape == linear(pixels).last_hidden_state.shape == (2, 64, 32)
+
+    # one pixel in the last column of patch (0, 0): a patch-sized kernel changes that patch's token only; the
+    # 3x3 stack also its neighbour's (patch (0, 1)), the overlap that lets it read a few-pixel shift, and far
+    # patches only through GroupNorm's per-picture statistics, an order of magnitude less
+    changed = pixels.clone()
+    changed[:, :, 3, 7] += 1.0
+    with torch.no_grad():
+        delta = {n: (e(changed) - e(pixels)).abs().amax(dim=(0, 1)) for n, e in embed.items()}
+    assert delta["l"][0, 0] > 0 and delta["l"][0, 1] == 0 and delta["l"][4:, 4:].max() == 0
+    assert delta["s"][0, 0] > 0 and delta["s"][0, 1] > 10 * delta["s"][4:, 4:].max()
+
+    # the stem's weights are part of the checkpoint: a fresh backbone of the same config loads them strictly
+    fresh, _ = _vision_tower("conv_stem")
+    assert any(k.endswith("patch_embedding.convs.0.weight") for k in backbone.state_dict())
+    fresh.load_state_dict(backbone.state_dict(), strict=True)
+
+
+def test_conv_stem_refuses_what_it_cannot_build():
+    from lerobot_torl.config_errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"conv_stem.*--policy.backbone=pi05"):
+        TorlReferenceConfig(backbone="pi05", small_patch_embedding="conv_stem")
+    with pytest.raises(ConfigError, match=r"power-of-two --policy.small_patch_size.*got 6"):
+        TorlReferenceConfig(backbone="small", small_patch_embedding="conv_stem", small_patch_size=6)
+    with pytest.raises(ConfigError, match="--policy.small_patch_embedding"):
+        TorlReferenceConfig(backbone="small", small_patch_embedding="resnet")

@@ -99,6 +99,36 @@ def small_hf_configs(config: TorlReferenceConfig, vocab_size: int):
     return vlm, expert
 
 
+class ConvPatchStem(nn.Module):
+    """Patch tokens from stride-2 3x3 convolutions instead of one patch-sized kernel (``small_patch_embedding``).
+
+    Maps (B, 3, H, W) to (B, width, H / patch, W / patch), the shape SigLIP's ``patch_embedding`` returns.
+    """
+
+    def __init__(self, patch_size: int, width: int, base_channels: int = 32):
+        super().__init__()
+        layers: list[nn.Module] = []
+        channels_in = 3
+        for i in range(int(math.log2(patch_size))):
+            channels_out = base_channels * 2**i
+            layers += [
+                nn.Conv2d(channels_in, channels_out, 3, stride=2, padding=1, bias=False),
+                nn.GroupNorm(min(8, channels_out), channels_out),
+                nn.ReLU(),
+            ]
+            channels_in = channels_out
+        self.convs = nn.Sequential(*layers)
+        self.project = nn.Conv2d(channels_in, width, 1)
+
+    @property
+    def weight(self) -> torch.Tensor:
+        """SigLIP's embeddings read ``patch_embedding.weight.dtype`` to cast the pixels."""
+        return self.project.weight
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.project(self.convs(pixels))
+
+
 class SmallPaliGemmaWithExpertModel(PaliGemmaWithExpertModel):
     """``PaliGemmaWithExpertModel`` built from given HF configs; every method is LeRobot's."""
 
@@ -109,11 +139,16 @@ class SmallPaliGemmaWithExpertModel(PaliGemmaWithExpertModel):
         precision: str = "float32",
         freeze_vision_encoder: bool = False,
         train_expert_only: bool = False,
+        patch_embedding: str = "linear",
     ):
         nn.Module.__init__(self)  # the parent __init__ hard-codes the pi05 sizes
         self.freeze_vision_encoder = freeze_vision_encoder
         self.train_expert_only = train_expert_only
         self.paligemma = PaliGemmaForConditionalGenerationWithPiGemma(config=vlm_config_hf)
+        if patch_embedding == "conv_stem":
+            vision = vlm_config_hf.vision_config
+            embeddings = self.paligemma.model.vision_tower.vision_model.embeddings
+            embeddings.patch_embedding = ConvPatchStem(vision.patch_size, vision.hidden_size)
         self.gemma_expert = PiGemmaForCausalLM(config=expert_config_hf)
         self.gemma_expert.model.embed_tokens = None
         self.to_bfloat16_for_selected_params(precision)
@@ -173,6 +208,7 @@ class TorlBackbone(PI05Pytorch):
             precision=config.dtype,
             freeze_vision_encoder=config.freeze_vision_encoder,
             train_expert_only=config.train_expert_only,
+            patch_embedding=config.small_patch_embedding,
         )
         width = config.small_expert_width
         self.action_in_proj = nn.Linear(config.max_action_dim, width)

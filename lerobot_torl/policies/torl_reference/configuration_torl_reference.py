@@ -30,6 +30,7 @@ DELTA_SCALES = ("action", "per_horizon")
 WRENCH_INJECTIONS = ("velocity", "expert_input")
 STATE_TOKEN_INITS = ("random", "ordinal")
 ACTION_OBJECTIVES = ("flow", "regression")
+PATCH_EMBEDDINGS = ("linear", "conv_stem")
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 # Prompt length in tokens when --policy.tokenizer_max_length is not given. pi0.5's prompt is
 # "Task: <task>, State: <7 bins>;\nAction: "; a state outside the normalised [-1, 1] (QUANTILES leaves 1 % on each
@@ -72,6 +73,13 @@ class TorlReferenceConfig(PI05Config):
     small_vision_layers: int = 1
     small_vision_heads: int = 2
     small_patch_size: int = 8
+    # How the small SigLIP cuts a picture into patch tokens.
+    # "linear": SigLIP's own, one convolution with kernel = stride = small_patch_size (a linear map of each patch).
+    # "conv_stem": a stack of 3x3 stride-2 convolutions (GroupNorm, ReLU) down to the same patch grid, then a
+    #   1x1 convolution to small_vision_width (Xiao et al. 2021, "Early convolutions help transformers see
+    #   better"); the same tokens leave it, so the rest of SigLIP and pi0.5 is unchanged. A deviation for
+    #   from-scratch training only (docs/reference.md, learnability ladder); needs a power-of-two patch size.
+    small_patch_embedding: str = "linear"
     # Initial embedding of the 256 state-bin tokens (" 0" ... " 255") of a backbone trained from scratch.
     # "random": the tokenizer's rows as Hugging Face draws them, 256 unrelated vectors, so neighbouring bins of a
     #   joint start as different as far ones and each bin is learnt only from the frames that land in it.
@@ -226,6 +234,19 @@ class TorlReferenceConfig(PI05Config):
         _check_choice("tokenizer", self.tokenizer, TOKENIZERS)
         _check_choice("state_token_init", self.state_token_init, STATE_TOKEN_INITS)
         _check_choice("action_objective", self.action_objective, ACTION_OBJECTIVES)
+        _check_choice("small_patch_embedding", self.small_patch_embedding, PATCH_EMBEDDINGS)
+        if self.small_patch_embedding == "conv_stem":
+            if self.backbone != "small":
+                raise ConfigError(
+                    "--policy.small_patch_embedding=conv_stem changes the small backbone's vision tower; "
+                    f"--policy.backbone={self.backbone} keeps SigLIP's own patch embedding"
+                )
+            patch = self.small_patch_size
+            if patch < 2 or patch & (patch - 1):
+                raise ConfigError(
+                    f"--policy.small_patch_embedding=conv_stem halves the picture per layer and needs a "
+                    f"power-of-two --policy.small_patch_size >= 2, got {patch}"
+                )
         if self.state_token_init == "ordinal" and self.pretrained_backbone:
             raise ConfigError(
                 "--policy.state_token_init=ordinal initialises a backbone trained from scratch; "
