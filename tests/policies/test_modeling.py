@@ -821,3 +821,37 @@ def test_state_to_expert_noise_perturbs_the_experts_state_in_training_only(synth
         ConfigError, match="--policy.state_to_expert_noise=0.1 .* needs --policy.state_to_expert=true"
     ):
         build_small(synthetic_dataset, state_to_expert_noise=0.1)
+
+
+def test_state_to_expert_dropout_leaves_whole_samples_without_the_state_in_training_only(synthetic_dataset):
+    from lerobot.utils.constants import OBS_STATE
+
+    torch.manual_seed(0)
+    policy, pre, _, _ = build_small(synthetic_dataset, state_to_expert=True, state_to_expert_dropout=0.5)
+    batch = pre(training_batch(synthetic_dataset, policy))
+    projected = policy.expert_state_proj(batch[OBS_STATE].float()).detach()
+
+    def added_to_expert():
+        capture = mock.patch.object(policy.model, "expert_input_guidance", side_effect=nullcontext)
+        with capture, policy._expert_input(batch, guidance=None) as offset:
+            return offset.detach()
+
+    # in training each sample gets either its whole projected state on every action token or nothing
+    policy.train()
+    kept = []
+    for _ in range(10):
+        offset = added_to_expert()
+        assert torch.equal(offset, offset[:, :1].expand_as(offset))
+        for row, full in zip(offset[:, 0], projected, strict=True):
+            assert torch.equal(row, full) or torch.equal(row, torch.zeros_like(row))
+            kept.append(torch.equal(row, full))
+    assert 0.2 < sum(kept) / len(kept) < 0.8
+    # deployed, every sample has its state
+    policy.eval()
+    torch.testing.assert_close(added_to_expert()[:, 0], projected)
+    with pytest.raises(
+        ConfigError, match="--policy.state_to_expert_dropout=0.5 .* needs --policy.state_to_expert=true"
+    ):
+        build_small(synthetic_dataset, state_to_expert_dropout=0.5)
+    with pytest.raises(ConfigError, match="--policy.state_to_expert_dropout"):
+        build_small(synthetic_dataset, state_to_expert=True, state_to_expert_dropout=1.0)

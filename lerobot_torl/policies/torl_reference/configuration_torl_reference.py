@@ -96,6 +96,11 @@ class TorlReferenceConfig(PI05Config):
     # chunk on each training frame's exact state. 0 feeds the exact state. A deviation measured on the
     # learnability ladder (docs/reference.md: it made the chunks hold under K = 10 re-planning, not use the images).
     state_to_expert_noise: float = 0.0
+    # Probability that a training sample's expert gets no continuous state at all (its projection left out; the
+    # prompt's state bins stay), so the chunk must also be found from the cameras and the wrench on those samples:
+    # with the state always there, the state-fed policy stops reading its images (docs/reference.md, the cup).
+    # 0 always feeds it; at inference it is always fed. A deviation measured on the learnability ladder.
+    state_to_expert_dropout: float = 0.0
 
     # --- wrench modules (paper App. A.3, docs/reference.md) -------------------------------------------------
     # "torl": TORL-VLA (history token, late fusion, soft MoE, horizon projection, zero-init bypass).
@@ -214,6 +219,14 @@ class TorlReferenceConfig(PI05Config):
         if self.state_to_expert_noise > 0 and not self.state_to_expert:
             raise ConfigError(
                 f"--policy.state_to_expert_noise={self.state_to_expert_noise} perturbs the state fed to the "
+                "expert and needs --policy.state_to_expert=true"
+            )
+        check_range(
+            "--policy.state_to_expert_dropout", self.state_to_expert_dropout, 0.0, 1.0, high_open=True
+        )
+        if self.state_to_expert_dropout > 0 and not self.state_to_expert:
+            raise ConfigError(
+                f"--policy.state_to_expert_dropout={self.state_to_expert_dropout} drops the state fed to the "
                 "expert and needs --policy.state_to_expert=true"
             )
         if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:

@@ -323,7 +323,7 @@ class TorlReferencePolicy(PI05Policy):
     def _expert_input(self, batch: dict[str, Tensor], guidance: Tensor | None):
         """Context that adds (B, H, d_ae) to the expert's input tokens in every ``embed_suffix`` inside it: G_t with
         ``wrench_injection=expert_input``, plus the projected continuous state with ``state_to_expert`` (noised
-        by ``state_to_expert_noise`` in training)."""
+        by ``state_to_expert_noise`` and dropped per sample by ``state_to_expert_dropout``, both in training only)."""
         parts = []
         if guidance is not None and self.config.wrench_injection_effective == "expert_input":
             parts.append(guidance)
@@ -332,6 +332,11 @@ class TorlReferencePolicy(PI05Policy):
             if self.training and self.config.state_to_expert_noise > 0:
                 state = state + self.config.state_to_expert_noise * torch.randn_like(state)
             state = self.expert_state_proj(state)
+            if self.training and self.config.state_to_expert_dropout > 0:
+                kept = (
+                    torch.rand(state.shape[0], 1, device=state.device) >= self.config.state_to_expert_dropout
+                )
+                state = state * kept.to(state.dtype)
             parts.append(state[:, None].expand(-1, self.config.chunk_size, -1))
         return self.model.expert_input_guidance(sum(parts)) if parts else nullcontext()
 
