@@ -65,3 +65,18 @@ def test_jaw_is_hidden_variation_and_nominal_without_randomisation(make_env):
         assert rand.jaw_zero_offset[0] <= params.jaw_zero_offset <= rand.jaw_zero_offset[1]
         stiffness.append(params.jaw_stiffness)
     assert stiffness[0] != stiffness[1]
+
+
+@pytest.mark.slow
+def test_pad_torques_tell_where_the_cup_sits_in_the_grasp():
+    # what the cup's 2-4 mm holder clearance asks the carry to correct, and vision sees only partly
+    from benchmarks.bench_grasp_touch import TORQUE_CHANNELS, carried_grasps, leave_one_out_readout_error
+    from lerobot_torl.data.schema import WRENCH_NAMES
+
+    offsets, wrenches = carried_grasps(range(2000, 2010), grasp_offset=0.012)
+    assert len(offsets) == 10
+    spread = offsets.std(axis=0)
+    assert (spread > 0.001).all()  # the grasps really are off centre (the clean expert's: 0.4 mm)
+    torques = wrenches[:, [WRENCH_NAMES.index(n) for n in TORQUE_CHANNELS]]
+    error = leave_one_out_readout_error(torques, offsets)
+    assert (error < 0.5 * spread).all(), f"readout error {error} m against the offsets' spread {spread} m"
