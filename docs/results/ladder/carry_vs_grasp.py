@@ -11,35 +11,28 @@ Slope of that error on the in-hand offset: +1 = the tool goes to one place whate
     python docs/results/ladder/carry_vs_grasp.py TRACE_DIR ...
 """
 
-import csv
-import gzip
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from lerobot_torl.eval.trace import Trace, read_csv
+
 LIFT = 0.02  # m above the cup's start height that counts as carried
 
 
-def read_runs(path: Path) -> dict[str, list[dict[str, str]]]:
-    with gzip.open(path, "rt") if path.suffix == ".gz" else path.open() as f:
-        runs: dict[str, list[dict[str, str]]] = {}
-        for row in csv.DictReader(f):
-            if row["object_z"] != "nan":  # the object leaves the record once the trial has ended
-                runs.setdefault(row["run"], []).append(row)
-        return runs
-
-
-def carry(rows):
-    """(in-hand offset, cup xy at the last carried step, tool xy there, cup xy at the end) or None."""
-    z = np.array([float(r["object_z"]) for r in rows])
-    tool = np.array([[float(r["tcp_x"]), float(r["tcp_y"])] for r in rows])
-    cup = np.array([[float(r["object_x"]), float(r["object_y"])] for r in rows])
+def carry(trace: Trace):
+    """(in-hand offset, cup xy at the last carried step, tool xy there, cup xy at the end, cup height at the end)
+    or None when the cup was never carried."""
+    recorded = ~np.isnan(trace.column("object_z"))  # the object leaves the record once the trial has ended
+    z = trace.column("object_z")[recorded]
+    tool = trace.tcp()[recorded, :2]
+    cup = np.stack([trace.column("object_x"), trace.column("object_y")], axis=1)[recorded]
     carried = np.flatnonzero(z > z[0] + LIFT)
     if len(carried) < 5:
         return None
     last = carried[-1]
-    return np.median(cup[carried] - tool[carried], axis=0), cup[last], tool[last], cup[-1]
+    return np.median(cup[carried] - tool[carried], axis=0), cup[last], tool[last], cup[-1], z[-1]
 
 
 def mm(v) -> str:
@@ -48,27 +41,26 @@ def mm(v) -> str:
 
 def main(folders):
     for folder in folders:
-        trials = {
-            p.name.split("_")[-1].split(".")[0]: read_runs(p)
-            for p in sorted(Path(folder).glob("trace_*.csv*"))
+        carries = {  # seed -> run -> carry(...), each computed once
+            path.name.split("_")[-1].split(".")[0]: {run: carry(t) for run, t in read_csv(path).items()}
+            for path in sorted(Path(folder).glob("trace_*.csv*"))
         }
-        expert = [carry(t["expert"]) for t in trials.values()]
-        holder = np.mean([e[3] for e in expert if e is not None], axis=0)
-        expert_tool = np.mean([e[2] for e in expert if e is not None], axis=0)
-        print(f"{folder}: {len(trials)} trials; holder (the expert's cups at the end) {mm(holder)} mm")
+        expert = [c["expert"] for c in carries.values() if c["expert"] is not None]
+        holder = np.mean([e[3] for e in expert], axis=0)
+        expert_tool = np.mean([e[2] for e in expert], axis=0)
+        print(f"{folder}: {len(carries)} trials; holder (the expert's cups at the end) {mm(holder)} mm")
         print(
             "| seed | policy in-hand offset (x, y) mm | cup - holder at the last carried step | cup height at the end (m) |"
         )
         print("|---|---|---|---|")
-        for seed, runs in trials.items():
-            got = carry(runs["policy"])
+        for seed, runs in carries.items():
+            got = runs["policy"]
             if got is None:
                 print(f"| {seed} | not carried | | |")
                 continue
-            height = max(float(r["object_z"]) for r in runs["policy"][-1:])
-            print(f"| {seed} | {mm(got[0])} | {mm(got[1] - holder)} | {height:.3f} |")
+            print(f"| {seed} | {mm(got[0])} | {mm(got[1] - holder)} | {got[4]:.3f} |")
         for run in ("policy", "expert"):
-            got = [g for g in (carry(t[run]) for t in trials.values()) if g is not None]
+            got = [c[run] for c in carries.values() if c[run] is not None]
             offset = np.array([g[0] for g in got])
             error = np.array([g[1] for g in got]) - holder
             tool = np.array([g[2] for g in got]) - expert_tool
