@@ -28,6 +28,8 @@ WRENCH_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
 WRENCH_NAMES = tuple(f"{pad}.{axis}" for pad in PADS for axis in WRENCH_AXES)
 # Where each pad's normal force (its fz, pressing into the object) sits in a wrench row.
 PAD_NORMAL_INDICES = tuple(WRENCH_NAMES.index(f"{pad}.fz") for pad in PADS)
+# ... and its shear (fx, fy, along the pad's face).
+PAD_SHEAR_INDICES = tuple(WRENCH_NAMES.index(f"{pad}.{axis}") for pad in PADS for axis in ("fx", "fy"))
 # Feature dtypes that are not numeric columns of the parquet files (cameras, text).
 NON_NUMERIC_DTYPES = ("image", "video", "string", "language")
 TAXEL_SHAPE = (8, 6, 3)  # rows x cols x (fx, fy, fz) in the pad frame, N

@@ -104,11 +104,16 @@ class RecordConfig:
     # demonstrations of carrying an off-centre grasp to the holder. 0 = off; at most 15 mm (the open jaw clears
     # the cup by 12.5 mm a side)
     cup_grasp_offset: float = 0.0
+    # m, how far the expert's first descent into the cup holder aims off the seat (Imperfection.cup_place_error):
+    # demonstrations of catching the rim, feeling it on the pads, lifting and retrying. 0 = off; at most 12 mm
+    # (beyond that the cup clears the holder's 6 mm wall and misses it instead of catching the rim)
+    cup_place_error: float = 0.0
 
     def __post_init__(self) -> None:
         _check_task(self.env.task)
         check_range("--execution_noise", self.execution_noise, low=0.0)
         check_range("--cup_grasp_offset", self.cup_grasp_offset, low=0.0, high=0.015)
+        check_range("--cup_place_error", self.cup_place_error, low=0.0, high=0.012)
         check_range("--execution_noise_steps", self.execution_noise_steps, low=1)
         if self.dataset.root is None:
             raise ConfigError("--dataset.root is required: the dataset directory to write")
@@ -235,7 +240,10 @@ def run_record(cfg: RecordConfig) -> int:
     )
     env = _make_env(task, image_size, cfg.taxels, realism=cfg.env.sensor_realism, randomize=cfg.env.randomize)
     imperfection = Imperfection.none() if cfg.clean_expert else Imperfection()
-    expert = ScriptedExpert(task, replace(imperfection, cup_grasp_offset=cfg.cup_grasp_offset))
+    expert = ScriptedExpert(
+        task,
+        replace(imperfection, cup_grasp_offset=cfg.cup_grasp_offset, cup_place_error=cfg.cup_place_error),
+    )
     repo_id = cfg.repo_id
     saved, attempts, failures = 0, 0, {}
     progress = tqdm(total=episodes, desc=f"record {task}", unit="ep")

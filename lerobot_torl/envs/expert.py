@@ -19,7 +19,7 @@ from typing import Iterator
 
 import numpy as np
 
-from lerobot_torl.data.schema import PAD_NORMAL_INDICES
+from lerobot_torl.data.schema import PAD_NORMAL_INDICES, PAD_SHEAR_INDICES
 from lerobot_torl.envs.ik import PiperKinematics, grasp_rotation
 from lerobot_torl.envs.latchbox_env import ENV_STATE_NAMES
 from lerobot_torl.envs.model import GripperParams, SceneLayout
@@ -32,6 +32,9 @@ GRIP_CLOSE_STEP = 0.0015  # m of opening per step while closing on an object (fi
 # Open-loop latch press (force_feedback=False): the depth below the closed bar pose at which the nominal
 # lever (centre of every randomised range) clicks under the force-servoing expert, pressed at its rate.
 NOMINAL_PRESS_DEPTH = 0.0045
+# N: change of the pads' shear (both fingertips, summed) since the descent began that reads as the cup caught on
+# the holder's rim (carrying it reads ~0.5 N; the first rim contacts 1.5-5 N, growing as the tool keeps lowering)
+RIM_SHEAR = 2.5
 IDX = {name: i for i, name in enumerate(ENV_STATE_NAMES)}
 
 
@@ -47,6 +50,10 @@ class Imperfection:
     # m, half-width of a uniform offset of the cup grasp point in the horizontal plane, so demonstrations carry
     # off-centre grasps to the holder (the transfer corrects by the measured in-hand offset); 0 = aim at the cup
     cup_grasp_offset: float = 0.0
+    # m: the first descent into the cup holder aims this far off the seat (random heading, 0.5-1 x this), so
+    # the cup lands on the rim and the demonstration shows the rim contact on the pads, the lift and the retry
+    # onto the seat (a teleoperator who feels the cup catch); 0 = aim at the seat
+    cup_place_error: float = 0.0
 
     @staticmethod
     def none() -> "Imperfection":
@@ -316,7 +323,18 @@ class ScriptedExpert:
         tcp = self._cmd_tcp()
         yield from self.move([tcp[0], tcp[1], lift_z], yaw, speed=0.08)
         hyaw = float(np.arctan2(seat[1], seat[0]))
-        for _attempt in range(3):
+        # drawn only when on, so every other demonstration keeps its random stream
+        miss = np.zeros(2)
+        if self.imperfection.cup_place_error > 0:
+            heading = self.rng.uniform(-np.pi, np.pi)
+            miss = (
+                self.rng.uniform(0.5, 1.0)
+                * self.imperfection.cup_place_error
+                * np.r_[np.cos(heading), np.sin(heading)]
+            )
+        attempts = 3 + int(self.imperfection.cup_place_error > 0)  # the planned miss does not count as one
+        for attempt in range(attempts):
+            aim = seat[:2] + (miss if attempt == 0 else 0.0)
             cup = self._get("cup.x", "cup.y", "cup.z")
             tcp_now = self._tcp()[0]
             offset = (cup - tcp_now)[:2]  # where the cup axis sits relative to the tool, as held
@@ -324,22 +342,24 @@ class ScriptedExpert:
             self.phase = "cup/transfer"
             yield from self.move(above, hyaw, speed=0.10, tol=0.002)
             cup = self._get("cup.x", "cup.y", "cup.z")
-            correction = seat[:2] - cup[:2]
+            correction = aim - cup[:2]
             above = above + np.r_[correction, 0.0]
             yield from self.move(above, hyaw, speed=0.03, tol=0.0015)
             self.phase = "cup/insert"
             cup_bottom = self._cup_bottom()
             hung = False
+            if self.force_feedback:  # the shear of the carried cup (its weight, the sensors' bias)
+                carried_shear = self.obs["wrench"][list(PAD_SHEAR_INDICES)].copy()
             for action in self.servo_down(
-                above, cup_bottom[2] - (seat[2] - 0.003), hyaw, lambda: seat[:2] - self._cup_bottom()[:2]
+                above, cup_bottom[2] - (seat[2] - 0.003), hyaw, lambda aim=aim: aim - self._cup_bottom()[:2]
             ):
                 yield action
                 bottom = self._cup_bottom()
                 if not self.force_feedback:
                     continue  # a cup caught on the rim looks like one going in: only the pads tell
                 # Rim contact shows as shear along the pads (the cup pushed up in the grasp) before depth.
-                shear = abs(self.obs["wrench"][0]) + abs(self.obs["wrench"][6])
-                if shear > 8.0 and bottom[2] > seat[2] + 0.015:
+                shear = np.abs(self.obs["wrench"][list(PAD_SHEAR_INDICES)] - carried_shear).sum()
+                if shear > RIM_SHEAR and bottom[2] > seat[2] + 0.015:
                     hung = True
                     break
             if not hung:

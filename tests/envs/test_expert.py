@@ -76,6 +76,25 @@ def test_cup_grasp_offset_carries_an_off_centre_grasp_to_the_holder(make_env):
     assert np.abs(offset - centred).max() > 0.003  # the offset grasps land several mm away from those
 
 
+def test_cup_place_error_catches_the_rim_and_the_pads_tell_the_retry(make_env):
+    """A planned miss of the seat lands the cup on the rim; the pads' shear says so and the retry seats it."""
+    env = make_env("coffee_cup")
+
+    def phases(imperfection, seed):
+        expert = ScriptedExpert("coffee_cup", imperfection)
+        seen = []
+        outcome = run_episode(env, expert, seed, lambda *_: seen.append(expert.phase))
+        return seen, outcome
+
+    for seed in range(2000, 2003):
+        clean, clean_outcome = phases(Imperfection.none(), seed)
+        missed, missed_outcome = phases(replace(Imperfection.none(), cup_place_error=0.008), seed)
+        assert clean_outcome["is_success"] and "cup/retry" not in clean, (seed, clean_outcome["failure"])
+        assert "cup/retry" in missed, seed  # the first descent caught the rim, and touch told the expert
+        assert missed_outcome["is_success"], (seed, missed_outcome["failure"])
+        assert len(missed) > len(clean)  # the retry costs time: the demonstration shows it
+
+
 @pytest.mark.slow
 def test_supervisor_takes_over_a_stalled_policy_and_hands_back(make_env):
     env = make_env("full_task")

@@ -554,9 +554,9 @@ def test_prompt_longer_than_tokenizer_max_length_is_an_error_naming_the_flag():
         tokens(TASK_DESCRIPTIONS["latch"], torch.zeros(1, 7))
 
 
-def _query_frames(policy, pre, dataset, frames, contact_from=None, contact_force=3.0):
+def _query_frames(policy, pre, dataset, frames, contact_from=None, contact_force=3.0, shear=None):
     """Frames of episode 1 at which select_action queried the model; from ``contact_from`` on, both pads read
-    ``contact_force`` N of normal force (a grip)."""
+    ``contact_force`` N of normal force (a grip); ``shear(frame)``, when given, is every pad's fx then."""
     policy.reset()
     captured = _capture_windows(policy)
     queried = []
@@ -567,6 +567,8 @@ def _query_frames(policy, pre, dataset, frames, contact_from=None, contact_force
         wrench = torch.zeros(schema.WRENCH_DIM)
         if contact_from is not None and frame >= contact_from:
             wrench[list(schema.PAD_NORMAL_INDICES)] = contact_force
+        if shear is not None:
+            wrench[list(schema.PAD_SHEAR_INDICES)[::2]] = shear(frame)
         item[schema.WRENCH] = wrench
         before = len(captured)
         policy.select_action(pre(item))
@@ -596,6 +598,25 @@ def test_contact_replanning_cuts_the_chunk_only_while_a_pad_is_in_contact(
         policy.config.contact_n_action_steps = None
 
 
+def test_shear_replanning_cuts_the_chunk_when_the_pads_shear_moves(small_policy_bundle, synthetic_dataset):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    policy, pre, _, _ = small_policy_bundle
+    dataset = LeRobotDataset("local/synthetic", root=synthetic_dataset)
+    assert policy.config.n_action_steps == 5
+    catch = lambda frame: 2.0 if frame >= 7 else 0.0  # noqa: E731 - both pads' fx step by 2 N at frame 7
+    try:
+        policy.config.shear_replan_threshold = 3.0
+        assert _query_frames(policy, pre, dataset, 13) == [0, 5, 10]  # nothing moves: whole chunks
+        assert _query_frames(policy, pre, dataset, 13, shear=catch) == [0, 5, 7, 12]  # 4 N > 3 N: cut at 7
+        policy.config.shear_replan_threshold = 5.0
+        assert _query_frames(policy, pre, dataset, 13, shear=catch) == [0, 5, 10]  # 4 N is below 5 N
+        policy.config.shear_replan_threshold = None
+        assert _query_frames(policy, pre, dataset, 13, shear=catch) == [0, 5, 10]
+    finally:
+        policy.config.shear_replan_threshold = None
+
+
 def test_contact_replanning_flags_are_checked():
     from lerobot_torl.policies.torl_reference.configuration_torl_reference import TorlReferenceConfig
 
@@ -609,6 +630,12 @@ def test_contact_replanning_flags_are_checked():
         )
     with pytest.raises(ConfigError, match="--policy.contact_force_threshold"):
         TorlReferenceConfig(backbone="small", tokenizer="torl_offline", contact_force_threshold=0.0)
+    with pytest.raises(ConfigError, match="--policy.shear_replan_threshold"):
+        TorlReferenceConfig(backbone="small", tokenizer="torl_offline", shear_replan_threshold=0.0)
+    with pytest.raises(ConfigError, match="touch-blind"):
+        TorlReferenceConfig(
+            backbone="small", tokenizer="torl_offline", fusion="none", shear_replan_threshold=2.5
+        )
 
 
 def test_squeeze_loss_weight_scales_only_touching_frames_whose_gripper_still_closes(
@@ -705,7 +732,7 @@ def test_temporal_ensembling_flags_are_checked():
 
     with pytest.raises(ConfigError, match="needs --policy.n_action_steps=1"):
         TorlReferenceConfig(backbone="small", tokenizer="torl_offline", temporal_ensemble_coeff=0.01)
-    with pytest.raises(ConfigError, match="contact_n_action_steps unset"):
+    with pytest.raises(ConfigError, match="contact_n_action_steps and --policy.shear_replan_threshold unset"):
         TorlReferenceConfig(
             backbone="small",
             tokenizer="torl_offline",

@@ -151,6 +151,12 @@ class TorlReferenceConfig(PI05Config):
     # pads feel while free-space motion still runs whole chunks. None: off (the paper's fixed K).
     contact_n_action_steps: int | None = None
     contact_force_threshold: float = 0.5
+    # Re-planning on a wrench event, an evaluation-time switch (docs/reference.md, learnability ladder): the chunk
+    # is cut as soon as the pads' shear (fx, fy of both fingertips, the summed absolute change) has moved by more
+    # than this many N since the chunk was planned, so a catch on a rim, a bump or a first pinch is answered by a
+    # chunk planned from what the pads feel now (the scripted expert's rim detector reads the same quantity).
+    # None: off.
+    shear_replan_threshold: float | None = None
     # Temporal ensembling, an evaluation-time switch (ACT's Algorithm 2, LeRobot's ACTTemporalEnsembler): a chunk
     # is sampled at every control step and the executed action is the exponentially weighted mean of every
     # queued chunk's prediction for this step (w_i = exp(-coeff * i), oldest first; ACT uses 0.01). Needs
@@ -207,13 +213,20 @@ class TorlReferenceConfig(PI05Config):
             self.n_action_steps,
             allow_none=True,
         )
-        if self.contact_n_action_steps is not None and self.fusion == "none":
-            raise ConfigError(
-                "--policy.contact_n_action_steps needs a policy that reads the fingertips; "
-                "--policy.fusion=none is the touch-blind baseline (a touch-triggered re-plan would give "
-                "it touch)"
-            )
         check_range("--policy.contact_force_threshold", self.contact_force_threshold, 0.0, low_open=True)
+        check_range(
+            "--policy.shear_replan_threshold",
+            self.shear_replan_threshold,
+            0.0,
+            low_open=True,
+            allow_none=True,
+        )
+        for flag in ("contact_n_action_steps", "shear_replan_threshold"):
+            if getattr(self, flag) is not None and self.fusion == "none":
+                raise ConfigError(
+                    f"--policy.{flag} needs a policy that reads the fingertips; --policy.fusion=none is the "
+                    "touch-blind baseline (a touch-triggered re-plan would give it touch)"
+                )
         check_range("--policy.squeeze_loss_weight", self.squeeze_loss_weight, 0.0, low_open=True)
         check_range("--policy.state_to_expert_noise", self.state_to_expert_noise, 0.0)
         if self.state_to_expert_noise > 0 and not self.state_to_expert:
@@ -234,10 +247,12 @@ class TorlReferenceConfig(PI05Config):
                 f"--policy.temporal_ensemble_coeff={self.temporal_ensemble_coeff} samples a chunk every step and "
                 f"needs --policy.n_action_steps=1 (got {self.n_action_steps})"
             )
-        if self.temporal_ensemble_coeff is not None and self.contact_n_action_steps is not None:
+        if self.temporal_ensemble_coeff is not None and (
+            self.contact_n_action_steps is not None or self.shear_replan_threshold is not None
+        ):
             raise ConfigError(
                 "--policy.temporal_ensemble_coeff re-plans at every step already; leave "
-                "--policy.contact_n_action_steps unset"
+                "--policy.contact_n_action_steps and --policy.shear_replan_threshold unset"
             )
         check_range("--policy.tokenizer_max_length", self.tokenizer_max_length, 1)
         _check_choice("backbone", self.backbone, BACKBONES)

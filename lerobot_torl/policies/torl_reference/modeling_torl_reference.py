@@ -47,7 +47,7 @@ from lerobot_torl.data.processor_steps import (
     WRENCH_HISTORY,
     register_training_dataset,
 )
-from lerobot_torl.data.schema import GRIPPER_INDEX, PAD_NORMAL_INDICES
+from lerobot_torl.data.schema import GRIPPER_INDEX, PAD_NORMAL_INDICES, PAD_SHEAR_INDICES
 from lerobot_torl.data.wrench import WrenchHistoryBuffer, centred_history, squeeze_frames
 
 from .backbone import TorlBackbone, load_pretrained_backbone
@@ -256,6 +256,7 @@ class TorlReferencePolicy(PI05Policy):
             self.config.control_fps, self.config.wrench_history_len, self.config.wrench_history_window_s
         )
         self._buffer_batch = None
+        self._chunk_shear = None  # the pads' shear when the queued chunk was planned (shear re-planning)
         coeff = self.config.temporal_ensemble_coeff
         self._temporal_ensembler = (
             None if coeff is None else ACTTemporalEnsembler(coeff, self.config.chunk_size)
@@ -608,6 +609,21 @@ class TorlReferencePolicy(PI05Policy):
         wrench = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
         return wrench[:, list(PAD_NORMAL_INDICES)].amax(dim=-1)
 
+    def pad_shear(self, batch: dict[str, Tensor]) -> Tensor:
+        """(B, 4) the two fingertips' fx, fy (N) of this step's ``observation.wrench``."""
+        self._check_stats("wrench")
+        wrench = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
+        return wrench[:, list(PAD_SHEAR_INDICES)]
+
+    def _shear_replan_due(self, batch: dict[str, Tensor]) -> bool:
+        """True when the queued chunk should be cut: shear re-planning is on and the pads' shear has moved by
+        more than ``shear_replan_threshold`` since the chunk was planned (any env of the batch)."""
+        threshold = self.config.shear_replan_threshold
+        if threshold is None or self._chunk_shear is None or len(self._action_queue) == 0:
+            return False
+        change = (self.pad_shear(batch) - self._chunk_shear).abs().sum(dim=-1)
+        return bool((change > threshold).any())
+
     def _contact_replan_due(self, batch: dict[str, Tensor]) -> bool:
         """True when the queued chunk should be cut: contact re-planning is on, ``contact_n_action_steps`` of
         the chunk have run and a fingertip is in contact (any env of the batch: they share one queue)."""
@@ -625,8 +641,14 @@ class TorlReferencePolicy(PI05Policy):
         if self._temporal_ensembler is not None:
             self.eval()
             return self._temporal_ensembler.update(self.predict_action_chunk(batch))
-        if self._contact_replan_due(batch):
+        if self._contact_replan_due(batch) or self._shear_replan_due(batch):
             self._action_queue.clear()
+        if (
+            len(self._action_queue) == 0
+            and self.config.shear_replan_threshold is not None
+            and WRENCH_KEY in batch
+        ):
+            self._chunk_shear = self.pad_shear(batch)  # the chunk about to be planned starts from this
         return super().select_action(batch)
 
     def get_optim_params(self):
