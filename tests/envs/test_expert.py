@@ -5,7 +5,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lerobot_torl.envs.cli import run_episode
+from lerobot_torl.envs.cli import (
+    RecordConfig,
+    RecordEnvConfig,
+    SimDatasetConfig,
+    execution_noise,
+    run_episode,
+)
 from lerobot_torl.envs.expert import Imperfection, ScriptedExpert
 from lerobot_torl.envs.latchbox_env import ENV_STATE_NAMES
 from lerobot_torl.envs.supervisor import ScriptedSupervisor, SupervisorConfig
@@ -93,6 +99,30 @@ def test_cup_place_error_catches_the_rim_and_the_pads_tell_the_retry(make_env):
         assert "cup/retry" in missed, seed  # the first descent caught the rim, and touch told the expert
         assert missed_outcome["is_success"], (seed, missed_outcome["failure"])
         assert len(missed) > len(clean)  # the retry costs time: the demonstration shows it
+
+
+@pytest.mark.slow
+def test_rim_retries_leave_noisy_demonstrations_time_to_seat_the_cup(make_env):
+    """DART-style execution noise makes the cup touch the rim often; retrying every touch ran the episode out of
+    time (14 of 24 such demonstrations succeeded), one retry then pushing on seats it."""
+    env = make_env("coffee_cup")
+    record = RecordConfig(
+        env=RecordEnvConfig(task="coffee_cup"),
+        dataset=SimDatasetConfig(root="unused", num_episodes=1),
+        execution_noise=0.01,  # the corrective-demonstration recipes' value (docs/reference.md)
+    )
+    expert = ScriptedExpert("coffee_cup", replace(Imperfection.none(), cup_grasp_offset=0.012))
+    outcomes, retried = [], 0
+    for seed in range(2000, 2012):
+        phases = []
+        noise = execution_noise(record, seed)
+        outcomes.append(
+            run_episode(env, expert, seed, lambda *_, seen=phases: seen.append(expert.phase), noise)
+        )
+        retried += "cup/retry" in phases
+    successes = sum(o["is_success"] for o in outcomes)
+    assert retried >= 3  # the pads still tell the catches, and the expert answers them
+    assert successes >= 10, [o["failure"] for o in outcomes if not o["is_success"]]
 
 
 @pytest.mark.slow
