@@ -108,12 +108,16 @@ class RecordConfig:
     # demonstrations of catching the rim, feeling it on the pads, lifting and retrying. 0 = off; at most 12 mm
     # (beyond that the cup clears the holder's 6 mm wall and misses it instead of catching the rim)
     cup_place_error: float = 0.0
+    # lifts and retries after a rim catch (Imperfection.cup_rim_retries); 0 = push on: demonstrations without a
+    # retry (with --execution_noise most descents touch the rim, and 1 gives a retry in about two of three)
+    cup_rim_retries: int = 1
 
     def __post_init__(self) -> None:
         _check_task(self.env.task)
         check_range("--execution_noise", self.execution_noise, low=0.0)
         check_range("--cup_grasp_offset", self.cup_grasp_offset, low=0.0, high=0.015)
         check_range("--cup_place_error", self.cup_place_error, low=0.0, high=0.012)
+        check_range("--cup_rim_retries", self.cup_rim_retries, low=0, high=3)
         check_range("--execution_noise_steps", self.execution_noise_steps, low=1)
         if self.dataset.root is None:
             raise ConfigError("--dataset.root is required: the dataset directory to write")
@@ -242,7 +246,12 @@ def run_record(cfg: RecordConfig) -> int:
     imperfection = Imperfection.none() if cfg.clean_expert else Imperfection()
     expert = ScriptedExpert(
         task,
-        replace(imperfection, cup_grasp_offset=cfg.cup_grasp_offset, cup_place_error=cfg.cup_place_error),
+        replace(
+            imperfection,
+            cup_grasp_offset=cfg.cup_grasp_offset,
+            cup_place_error=cfg.cup_place_error,
+            cup_rim_retries=cfg.cup_rim_retries,
+        ),
     )
     repo_id = cfg.repo_id
     saved, attempts, failures = 0, 0, {}

@@ -35,9 +35,6 @@ NOMINAL_PRESS_DEPTH = 0.0045
 # N: change of the pads' shear (both fingertips, summed) since the descent began that reads as the cup caught on
 # the holder's rim (carrying it reads ~0.5 N; the first rim contacts 1.5-5 N, growing as the tool keeps lowering)
 RIM_SHEAR = 2.5
-# lifts and retries after a rim catch; the last descent pushes on while the xy servo slides the cup over the edge
-# (with execution noise most catches go in that way, and retry after retry runs out of time: docs/sim.md)
-RIM_RETRIES = 1
 IDX = {name: i for i, name in enumerate(ENV_STATE_NAMES)}
 
 
@@ -57,6 +54,10 @@ class Imperfection:
     # the cup lands on the rim and the demonstration shows the rim contact on the pads, the lift and the retry
     # onto the seat (a teleoperator who feels the cup catch); 0 = aim at the seat
     cup_place_error: float = 0.0
+    # lifts and retries after a rim catch felt on the pads; the last descent pushes on while the xy servo slides the
+    # cup over the edge (with execution noise most catches go in that way, and retry after retry runs out of time:
+    # docs/sim.md); 0 = never lift, as the expert of before 2026-12-18 in effect did
+    cup_rim_retries: int = 1
 
     @staticmethod
     def none() -> "Imperfection":
@@ -335,7 +336,7 @@ class ScriptedExpert:
                 * self.imperfection.cup_place_error
                 * np.r_[np.cos(heading), np.sin(heading)]
             )
-        for attempt in range(RIM_RETRIES + 1):
+        for attempt in range(self.imperfection.cup_rim_retries + 1):
             aim = seat[:2] + (miss if attempt == 0 else 0.0)
             cup = self._get("cup.x", "cup.y", "cup.z")
             tcp_now = self._tcp()[0]
@@ -357,7 +358,7 @@ class ScriptedExpert:
             ):
                 yield action
                 bottom = self._cup_bottom()
-                if not self.force_feedback or attempt == RIM_RETRIES:
+                if not self.force_feedback or attempt == self.imperfection.cup_rim_retries:
                     continue  # a cup caught on the rim looks like one going in: only the pads tell
                 # Rim contact shows as shear along the pads (the cup pushed up in the grasp) before depth.
                 shear = np.abs(self.obs["wrench"][list(PAD_SHEAR_INDICES)] - carried_shear).sum()

@@ -111,18 +111,23 @@ def test_rim_retries_leave_noisy_demonstrations_time_to_seat_the_cup(make_env):
         dataset=SimDatasetConfig(root="unused", num_episodes=1),
         execution_noise=0.01,  # the corrective-demonstration recipes' value (docs/reference.md)
     )
-    expert = ScriptedExpert("coffee_cup", replace(Imperfection.none(), cup_grasp_offset=0.012))
-    outcomes, retried = [], 0
-    for seed in range(2000, 2012):
-        phases = []
-        noise = execution_noise(record, seed)
-        outcomes.append(
-            run_episode(env, expert, seed, lambda *_, seen=phases: seen.append(expert.phase), noise)
+
+    def phases(expert, seed):
+        seen = []
+        outcome = run_episode(
+            env, expert, seed, lambda *_: seen.append(expert.phase), execution_noise(record, seed)
         )
-        retried += "cup/retry" in phases
-    successes = sum(o["is_success"] for o in outcomes)
-    assert retried >= 3  # the pads still tell the catches, and the expert answers them
-    assert successes >= 10, [o["failure"] for o in outcomes if not o["is_success"]]
+        return seen, outcome
+
+    expert = ScriptedExpert("coffee_cup", replace(Imperfection.none(), cup_grasp_offset=0.012))
+    runs = {seed: phases(expert, seed) for seed in range(2000, 2012)}
+    retried = [seed for seed, (seen, _) in runs.items() if "cup/retry" in seen]
+    successes = sum(outcome["is_success"] for _, outcome in runs.values())
+    assert len(retried) >= 3  # the pads still tell the catches, and the expert answers them
+    pushing_on = ScriptedExpert("coffee_cup", replace(expert.imperfection, cup_rim_retries=0))
+    no_lift, _ = phases(pushing_on, retried[0])
+    assert "cup/retry" not in no_lift  # --cup_rim_retries=0: the demonstration pushes on
+    assert successes >= 10, [outcome["failure"] for _, outcome in runs.values() if not outcome["is_success"]]
 
 
 @pytest.mark.slow
