@@ -7,7 +7,8 @@ each rim catch: the step a cup-holder contact begins while the cup's bottom is a
 judge's rim_hangup condition, lerobot_torl/envs/tasks.py). The demonstrated answer to a catch (the expert with
 `torl-sim record --cup_place_error`) is to lift and re-aim, so the line per trial gives how far the cup's bottom rose
 within the next 20 steps (the judge calls rim_hangup after 20 steps on the rim); a summary line per checkpoint
-counts the catches followed by a rise of more than 5 mm.
+counts the catches followed by a rise of more than 5 mm. Each line also counts the descents to the holder (the cup's
+bottom crossing down through 15 mm above the rim top: the expert's one retry makes two) and where the bottom ended.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ TASK = "coffee_cup"
 RESPONSE_STEPS = 20  # the judge's rim_hangup patience, 2 x SETTLE_STEPS
 LIFT_M = 0.005
 RIM_BAND_M = 0.004  # the judge's band above the rim top less this
+DESCENT_M = 0.015  # a descent: the bottom crossing down through this height above the rim top
 
 
 def rim_catches(in_contact: np.ndarray, bottom_z: np.ndarray, rim_top: float) -> list[int]:
@@ -52,12 +54,15 @@ def trace_checkpoint(name: str, path: str, seeds: range) -> None:
             z = np.array(bottom_z)
             starts = rim_catches(np.array(contact), z, rim_top)
             rises = [float(z[k : k + RESPONSE_STEPS].max() - z[k]) * 1000 for k in starts]
+            above = z > rim_top + DESCENT_M
+            descents = int(np.sum(above[:-1] & ~above[1:]))
             catches += len(starts)
             lifted += sum(rise > LIFT_M * 1000 for rise in rises)
             outcome = "success" if result.success else (result.failure or "timeout")
             print(
                 f"{name} seed {seed}: {outcome} after {result.steps} steps; rim catches at {starts}; "
-                f"bottom rise within {RESPONSE_STEPS} steps (mm) {[round(r, 1) for r in rises]}"
+                f"bottom rise within {RESPONSE_STEPS} steps (mm) {[round(r, 1) for r in rises]}; "
+                f"{descents} descents, bottom ends {(z[-1] - rim_top) * 1000:+.0f} mm from the rim top"
             )
     finally:
         env.close()
