@@ -358,8 +358,9 @@ class ScriptedExpert:
             ):
                 yield action
                 bottom = self._cup_bottom()
+                # Without the pads a cup caught on the rim looks like one going in; the last descent pushes on.
                 if not self.force_feedback or attempt == self.imperfection.cup_rim_retries:
-                    continue  # a cup caught on the rim looks like one going in: only the pads tell
+                    continue
                 # Rim contact shows as shear along the pads (the cup pushed up in the grasp) before depth.
                 shear = np.abs(self.obs["wrench"][list(PAD_SHEAR_INDICES)] - carried_shear).sum()
                 if shear > RIM_SHEAR and bottom[2] > seat[2] + 0.015:
