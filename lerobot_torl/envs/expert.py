@@ -351,16 +351,17 @@ class ScriptedExpert:
             self.phase = "cup/insert"
             cup_bottom = self._cup_bottom()
             hung = False
-            if self.force_feedback:  # the shear of the carried cup (its weight, the sensors' bias)
+            # Without the pads a cup caught on the rim looks like one going in; the last descent pushes on.
+            feel_rim = self.force_feedback and attempt < self.imperfection.cup_rim_retries
+            if feel_rim:  # the shear of the carried cup (its weight, the sensors' bias)
                 carried_shear = self.obs["wrench"][list(PAD_SHEAR_INDICES)].copy()
             for action in self.servo_down(
                 above, cup_bottom[2] - (seat[2] - 0.003), hyaw, lambda aim=aim: aim - self._cup_bottom()[:2]
             ):
                 yield action
-                bottom = self._cup_bottom()
-                # Without the pads a cup caught on the rim looks like one going in; the last descent pushes on.
-                if not self.force_feedback or attempt == self.imperfection.cup_rim_retries:
+                if not feel_rim:
                     continue
+                bottom = self._cup_bottom()
                 # Rim contact shows as shear along the pads (the cup pushed up in the grasp) before depth.
                 shear = np.abs(self.obs["wrench"][list(PAD_SHEAR_INDICES)] - carried_shear).sum()
                 if shear > RIM_SHEAR and bottom[2] > seat[2] + 0.015:

@@ -564,8 +564,7 @@ class TorlReferencePolicy(PI05Policy):
             self._check_stats("wrench")
             residual_n = x[..., STATE_DIM : STATE_DIM + self.config.wrench_dim]
             residual = residual_n * self.wrench_scale
-            current = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
-            future = current[:, None] + residual
+            future = self.current_wrench_newtons(batch)[:, None] + residual
         mask = valid.unsqueeze(-1).to(prefix.dtype)
         pooled = ((prefix * mask).sum(1) / mask.sum(1).clamp(min=1)).float()
         z_vla = token_encoder.encode(prefix.float(), valid) if token_encoder is not None else None
@@ -603,26 +602,27 @@ class TorlReferencePolicy(PI05Policy):
         query = self.reference_query(batch, noise=noise)
         return {"absolute": query.wrench_future, "residual": query.wrench_residual}
 
+    def current_wrench_newtons(self, batch: dict[str, Tensor]) -> Tensor:
+        """w_t as (B, 12) in N / N m: ``current_wrench`` with the dataset's wrench normalisation undone."""
+        self._check_stats("wrench")
+        return self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
+
     def pad_normal_force(self, batch: dict[str, Tensor]) -> Tensor:
         """(B,) the larger of the two fingertips' normal forces (N) of this step's ``observation.wrench``."""
-        self._check_stats("wrench")
-        wrench = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
-        return wrench[:, list(PAD_NORMAL_INDICES)].amax(dim=-1)
+        return self.current_wrench_newtons(batch)[:, list(PAD_NORMAL_INDICES)].amax(dim=-1)
 
     def pad_shear(self, batch: dict[str, Tensor]) -> Tensor:
         """(B, 4) the two fingertips' fx, fy (N) of this step's ``observation.wrench``."""
-        self._check_stats("wrench")
-        wrench = self.current_wrench(batch) * self.wrench_scale + self.wrench_offset
-        return wrench[:, list(PAD_SHEAR_INDICES)]
+        return self.current_wrench_newtons(batch)[:, list(PAD_SHEAR_INDICES)]
 
-    def _shear_replan_due(self, batch: dict[str, Tensor]) -> bool:
-        """True when the queued chunk should be cut: shear re-planning is on and the pads' shear has moved by
-        more than ``shear_replan_threshold`` since the chunk was planned (any env of the batch)."""
-        threshold = self.config.shear_replan_threshold
-        if threshold is None or self._chunk_shear is None or len(self._action_queue) == 0:
+    def _shear_replan_due(self, shear: Tensor | None) -> bool:
+        """True when the queued chunk should be cut: this step's pad ``shear`` (None when shear re-planning is
+        off or the batch has no wrench) has moved by more than ``shear_replan_threshold`` since the chunk was
+        planned (any env of the batch)."""
+        if shear is None or self._chunk_shear is None or len(self._action_queue) == 0:
             return False
-        change = (self.pad_shear(batch) - self._chunk_shear).abs().sum(dim=-1)
-        return bool((change > threshold).any())
+        change = (shear - self._chunk_shear).abs().sum(dim=-1)
+        return bool((change > self.config.shear_replan_threshold).any())
 
     def _contact_replan_due(self, batch: dict[str, Tensor]) -> bool:
         """True when the queued chunk should be cut: contact re-planning is on, ``contact_n_action_steps`` of
@@ -641,14 +641,12 @@ class TorlReferencePolicy(PI05Policy):
         if self._temporal_ensembler is not None:
             self.eval()
             return self._temporal_ensembler.update(self.predict_action_chunk(batch))
-        if self._contact_replan_due(batch) or self._shear_replan_due(batch):
+        shear_on = self.config.shear_replan_threshold is not None and WRENCH_KEY in batch
+        shear = self.pad_shear(batch) if shear_on else None
+        if self._contact_replan_due(batch) or self._shear_replan_due(shear):
             self._action_queue.clear()
-        if (
-            len(self._action_queue) == 0
-            and self.config.shear_replan_threshold is not None
-            and WRENCH_KEY in batch
-        ):
-            self._chunk_shear = self.pad_shear(batch)  # the chunk about to be planned starts from this
+        if shear is not None and len(self._action_queue) == 0:
+            self._chunk_shear = shear  # the chunk about to be planned starts from this
         return super().select_action(batch)
 
     def get_optim_params(self):
