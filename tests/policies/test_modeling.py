@@ -136,6 +136,21 @@ def test_gripper_delta_false_models_the_gripper_as_its_absolute_command(syntheti
     assert not torch.allclose(paper.to_delta(batch["action"], state)[..., 6], delta[..., 6], atol=1e-2)
 
 
+def test_joint_delta_false_models_the_arm_joints_as_their_absolute_commands(synthetic_dataset):
+    """The six joints are the normalised commands themselves, whatever the state; the gripper stays a delta."""
+    policy, pre, _, _ = build_small(synthetic_dataset, delta_scale="per_horizon", joint_delta=False)
+    batch = pre(training_batch(synthetic_dataset, policy, (5, 33)))
+    state = batch["observation.state"]
+    delta = policy.to_delta(batch["action"], state)
+    torch.testing.assert_close(delta[..., :6], batch["action"][..., :6], rtol=0, atol=1e-5)
+    moved = state + 0.3
+    shifted = policy.to_delta(batch["action"], moved)
+    torch.testing.assert_close(shifted[..., :6], delta[..., :6], rtol=0, atol=1e-6)
+    assert not torch.allclose(shifted[..., 6], delta[..., 6], atol=1e-2)  # the gripper follows the state
+    normalised, _ = policy.from_delta(delta, state)
+    torch.testing.assert_close(normalised, batch["action"], rtol=0, atol=1e-5)
+
+
 def test_per_horizon_delta_scale_divides_step_h_by_its_own_std_and_survives_save_load(
     synthetic_dataset, tmp_path
 ):
@@ -882,3 +897,63 @@ def test_state_to_expert_dropout_leaves_whole_samples_without_the_state_in_train
         build_small(synthetic_dataset, state_to_expert_dropout=0.5)
     with pytest.raises(ConfigError, match="--policy.state_to_expert_dropout"):
         build_small(synthetic_dataset, state_to_expert=True, state_to_expert_dropout=1.0)
+
+
+def test_ema_decay_acts_with_the_average_in_eval_mode_and_keeps_the_trained_weights(
+    synthetic_dataset, tmp_path
+):
+    from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+
+    torch.manual_seed(0)
+    policy, pre, _, _ = build_small(synthetic_dataset, ema_decay=0.99)
+    batch = pre(training_batch(synthetic_dataset, policy, (12, 50)))
+    policy.train()
+    optimizer = torch.optim.SGD([p for p in policy.parameters() if p.requires_grad], lr=1.0)
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    name = "model.action_out_proj.weight"
+    weight = dict(policy.named_parameters())[name]
+    start = weight.detach().clone()
+    optimizer.step()
+    policy.update()
+    trained = weight.detach().clone()
+    assert not torch.equal(trained, start)
+    average = 0.1 * start + 0.9 * trained  # the warm-up's first decay, (1 + 0) / (10 + 0), below ema_decay
+    torch.testing.assert_close(policy.ema.get_buffer(name.replace(".", "__")), average)
+    policy.ema.updates.fill_(10_000)  # past the warm-up the decay is ema_decay itself
+    with torch.no_grad():
+        weight.add_(1.0)
+    policy.update()
+    average = 0.99 * average + 0.01 * (trained + 1.0)
+    trained = weight.detach().clone()
+    torch.testing.assert_close(policy.ema.get_buffer(name.replace(".", "__")), average)
+
+    policy.eval()  # acts with the average ...
+    torch.testing.assert_close(weight, average)
+    with pytest.raises(RuntimeError, match="eval mode"):
+        policy.update()
+    policy.save_pretrained(tmp_path)  # ... but a checkpoint saved now still holds the trained weights
+    policy.train()
+    torch.testing.assert_close(weight, trained)
+
+    loaded = TorlReferencePolicy.from_pretrained(tmp_path)  # eval mode: the average
+    torch.testing.assert_close(dict(loaded.named_parameters())[name], average)
+    loaded.train()  # --resume trains on from the trained weights
+    torch.testing.assert_close(dict(loaded.named_parameters())[name], trained)
+
+
+def test_ema_decay_starts_the_average_of_a_checkpoint_trained_without_it(synthetic_dataset, tmp_path):
+    from lerobot_torl.policies.torl_reference.modeling_torl_reference import TorlReferencePolicy
+
+    torch.manual_seed(0)
+    plain, *_ = build_small(synthetic_dataset)
+    with torch.no_grad():
+        plain.guidance.alpha.fill_(0.25)
+    plain.save_pretrained(tmp_path)
+    config = TorlReferencePolicy.config_class.from_pretrained(tmp_path)
+    config.ema_decay = 0.99
+    tuned = TorlReferencePolicy.from_pretrained(tmp_path, config=config)
+    assert tuned.ema.get_buffer("guidance__alpha").item() == 0.25
+    assert tuned.ema.updates.item() == 0
+    with pytest.raises(ConfigError, match="--policy.ema_decay must be in"):
+        build_small(synthetic_dataset, ema_decay=1.0)

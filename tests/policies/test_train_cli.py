@@ -119,6 +119,26 @@ def test_lerobot_train_runs_variant_flags(variant, synthetic_dataset, tmp_path):
     assert ("bypass_alpha" in log) is False
 
 
+def test_lerobot_train_averages_the_weights_every_step_and_resume_continues_the_average(
+    synthetic_dataset, tmp_path
+):
+    from safetensors.torch import load_file
+
+    out = tmp_path / "ema"
+    _train(synthetic_dataset, out, "--policy.ema_decay=0.9", "--log_freq=1", "--save_freq=3")
+    state = load_file(str(out / "checkpoints/000003/pretrained_model/model.safetensors"))
+    assert state["ema.updates"].item() == 3  # lerobot-train called policy.update() after each optimiser step
+    average, trained = state["ema.model__action_out_proj__weight"], state["model.action_out_proj.weight"]
+    assert average.shape == trained.shape and not torch.equal(average, trained)
+    train_config = out / "checkpoints/last/pretrained_model/train_config.json"
+    run_cli(
+        [str(VENV_BIN / "lerobot-train"), f"--config_path={train_config}", "--resume=true", "--steps=5"],
+        cwd=ROOT,
+    )
+    resumed = load_file(str(out / "checkpoints/000005/pretrained_model/model.safetensors"))
+    assert resumed["ema.updates"].item() == 5
+
+
 def test_accelerate_two_gloo_processes_without_unused_parameters(synthetic_dataset, tmp_path):
     launcher = [
         str(VENV_BIN / "accelerate"),

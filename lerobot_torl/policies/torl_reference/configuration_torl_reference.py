@@ -101,6 +101,11 @@ class TorlReferenceConfig(PI05Config):
     # with the state always there, the state-fed policy stops reading its images (docs/reference.md, the cup).
     # 0 always feeds it; at inference it is always fed. A deviation measured on the learnability ladder.
     state_to_expert_dropout: float = 0.0
+    # Exponential moving average of the trainable weights, updated after every optimiser step with a warm-up
+    # (openpi trains pi0 / pi0.5 with ema_decay=0.99; LeRobot's pi05 port has none). The checkpoint holds both the
+    # trained and the averaged weights; the policy acts with the averaged ones whenever it is in eval mode
+    # (lerobot-eval, torl-eval) and trains the others, so `--resume` continues both. None: off (LeRobot's pi05).
+    ema_decay: float | None = None
 
     # --- wrench modules (paper App. A.3, docs/reference.md) -------------------------------------------------
     # "torl": TORL-VLA (history token, late fusion, soft MoE, horizon projection, zero-init bypass).
@@ -172,6 +177,11 @@ class TorlReferenceConfig(PI05Config):
     # deltas (LeRobot pi0.5's relative_exclude_joints=["gripper"] convention): a held grip is then one target value,
     # not "this much past what the pads measure". A deviation measured on the learnability ladder (docs/reference.md).
     gripper_delta: bool = True
+    # True: the six arm joints are deltas from the query state (the paper). False: they are modelled as absolute
+    # commands in the action's normalisation, as ACT models them, so a goal fixed in the world (the cup holder) is
+    # one target whatever the state the chunk starts from, not a state-dependent difference whose error is a bias.
+    # A deviation measured on the learnability ladder (docs/reference.md, the cup).
+    joint_delta: bool = True
     # How the joint variable (delta chunk [+ future wrench]) is learnt. "flow": pi0.5's flow matching (the paper).
     # "regression": the same backbone, expert and heads predict it in one pass from a fixed input (flow time 1,
     #   zero noise: the chunk tokens carry no sample), trained with ACT's L1 loss; sampling is that one pass, so
@@ -242,6 +252,7 @@ class TorlReferenceConfig(PI05Config):
                 f"--policy.state_to_expert_dropout={self.state_to_expert_dropout} drops the state fed to the "
                 "expert and needs --policy.state_to_expert=true"
             )
+        check_range("--policy.ema_decay", self.ema_decay, 0.0, 1.0, True, True, allow_none=True)
         if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
             raise ConfigError(
                 f"--policy.temporal_ensemble_coeff={self.temporal_ensemble_coeff} samples a chunk every step and "

@@ -163,6 +163,7 @@ class TorlReferencePolicy(PI05Policy):
         )
         if config.pretrained_backbone and not config.pretrained_path:
             load_pretrained_backbone(self.model, config.pretrained_backbone)
+        self._init_weight_average()
         if next(self.parameters()).device.type != "meta":
             self.to(config.device)
         self.reset()
@@ -182,6 +183,96 @@ class TorlReferencePolicy(PI05Policy):
         for module in (*unread, language_model.norm):
             for p in module.parameters():
                 p.requires_grad_(False)
+
+    # --- weight average (config.ema_decay; openpi's EMA) ------------------------------------------------------
+
+    def _init_weight_average(self) -> None:
+        """One buffer per trainable weight under ``ema.``, saved with the checkpoint; starts at the initial weights."""
+        self._averaged_names: tuple[str, ...] = ()
+        self._trained_weights: dict[str, Tensor] | None = (
+            None  # held aside while the average acts (eval mode)
+        )
+        if self.config.ema_decay is None:
+            return
+        self._averaged_names = tuple(n for n, p in self.named_parameters() if p.requires_grad)
+        self.ema = nn.Module()
+        self.ema.register_buffer("updates", torch.zeros((), dtype=torch.long))
+        for name, param in self.named_parameters():
+            if param.requires_grad:
+                self.ema.register_buffer(_ema_key(name), param.detach().clone())
+
+    def _averaged_pairs(self) -> tuple[list[Tensor], list[Tensor]]:
+        params = dict(self.named_parameters())
+        return [params[n] for n in self._averaged_names], [
+            getattr(self.ema, _ema_key(n)) for n in self._averaged_names
+        ]
+
+    @torch.no_grad()
+    def update(self) -> None:
+        """Called by lerobot-train after every optimiser step: average <- d * average + (1 - d) * weights, with
+        d = min(ema_decay, (1 + n) / (10 + n)) after n updates, so a randomly initialised start is forgotten within
+        the first steps (the warm-up of timm's and diffusers' EMA; openpi averages from pretrained weights)."""
+        if self.config.ema_decay is None:
+            return
+        if self._trained_weights is not None:
+            raise RuntimeError(
+                "torl_reference.update() in eval mode would average the averaged weights; call train()"
+            )
+        n = int(self.ema.updates)
+        decay = min(self.config.ema_decay, (1 + n) / (10 + n))
+        weights, averages = self._averaged_pairs()
+        torch._foreach_lerp_(averages, [w.detach() for w in weights], 1.0 - decay)
+        self.ema.updates += 1
+
+    @torch.no_grad()
+    def _act_with_average(self, on: bool) -> None:
+        weights, averages = self._averaged_pairs()
+        if on and self._trained_weights is None:
+            self._trained_weights = {
+                n: w.detach().clone() for n, w in zip(self._averaged_names, weights, strict=True)
+            }
+            torch._foreach_copy_(weights, averages)
+        elif not on and self._trained_weights is not None:
+            torch._foreach_copy_(weights, [self._trained_weights[n] for n in self._averaged_names])
+            self._trained_weights = None
+
+    def train(self, mode: bool = True):
+        """Eval mode acts with the averaged weights (``ema_decay``), train mode trains the others."""
+        if self.config.ema_decay is not None:
+            self._act_with_average(not mode)
+        return super().train(mode)
+
+    def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
+        """A checkpoint always holds the trained weights (and their average), also when saved in eval mode."""
+        acting_with_average = self._trained_weights is not None
+        self._act_with_average(False)
+        try:
+            super()._save_pretrained(save_directory, state_dict)
+        finally:
+            self._act_with_average(acting_with_average)
+
+    @classmethod
+    def _load_as_safetensor(cls, model: T, model_file: str, map_location: str, strict: bool) -> T:
+        """A checkpoint trained without ``ema_decay`` loads into a policy with it (fine-tuning with an average):
+        every other key strictly, and the average starts at the loaded weights."""
+        from safetensors import safe_open
+
+        with safe_open(model_file, framework="pt") as f:
+            has_average = any(k.startswith("ema.") for k in f.keys())  # noqa: SIM118 (safe_open has no __iter__)
+        if model.config.ema_decay is None or has_average:
+            return super()._load_as_safetensor(model, model_file, map_location, strict)
+        from lerobot.utils.device_utils import resolve_safetensors_device
+        from safetensors.torch import load_file
+
+        weights = load_file(model_file, device=resolve_safetensors_device(map_location))
+        missing, unexpected = model.load_state_dict(weights, strict=False)
+        left = [k for k in missing if not k.startswith("ema.")]
+        if strict and (left or unexpected):
+            raise RuntimeError(f"{model_file}: missing keys {left}, unexpected keys {unexpected}")
+        with torch.no_grad():
+            weights, averages = model._averaged_pairs()
+            torch._foreach_copy_(averages, weights)
+        return model
 
     # --- statistics (saved with the checkpoint, so evaluation needs no dataset) ----------------------------
 
@@ -214,8 +305,9 @@ class TorlReferencePolicy(PI05Policy):
         return actions * self.action_scale + self.action_offset
 
     def _absolute_dims(self) -> Tensor:
-        """(7,) bool: the dimensions modelled as absolute commands, not deltas (``config.gripper_delta``)."""
-        absolute = torch.zeros(STATE_DIM, dtype=torch.bool, device=self.action_scale.device)
+        """(7,) bool: the dimensions modelled as absolute commands, not deltas (``config.joint_delta``,
+        ``config.gripper_delta``)."""
+        absolute = torch.full((STATE_DIM,), not self.config.joint_delta, device=self.action_scale.device)
         absolute[GRIPPER_INDEX] = not self.config.gripper_delta
         return absolute
 
@@ -662,6 +754,11 @@ class TorlReferencePolicy(PI05Policy):
         return PreTrainedPolicy.from_pretrained.__func__(
             cls, pretrained_name_or_path, strict=strict, **kwargs
         )
+
+
+def _ema_key(name: str) -> str:
+    """Buffer name of a parameter's average (buffer names cannot hold dots)."""
+    return name.replace(".", "__")
 
 
 def _masked_mean(losses: Tensor, valid: Tensor) -> Tensor:
