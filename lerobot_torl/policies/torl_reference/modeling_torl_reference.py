@@ -188,18 +188,17 @@ class TorlReferencePolicy(PI05Policy):
 
     def _init_weight_average(self) -> None:
         """One buffer per trainable weight under ``ema.``, saved with the checkpoint; starts at the initial weights."""
+        # the trained weights, held aside while the average acts (eval mode)
+        self._trained_weights: dict[str, Tensor] | None = None
+        trainable = [(n, p) for n, p in self.named_parameters() if p.requires_grad]
         self._averaged_names: tuple[str, ...] = ()
-        self._trained_weights: dict[str, Tensor] | None = (
-            None  # held aside while the average acts (eval mode)
-        )
         if self.config.ema_decay is None:
             return
-        self._averaged_names = tuple(n for n, p in self.named_parameters() if p.requires_grad)
+        self._averaged_names = tuple(n for n, _ in trainable)
         self.ema = nn.Module()
         self.ema.register_buffer("updates", torch.zeros((), dtype=torch.long))
-        for name, param in self.named_parameters():
-            if param.requires_grad:
-                self.ema.register_buffer(_ema_key(name), param.detach().clone())
+        for name, param in trainable:
+            self.ema.register_buffer(_ema_key(name), param.detach().clone())
 
     def _averaged_pairs(self) -> tuple[list[Tensor], list[Tensor]]:
         params = dict(self.named_parameters())
@@ -226,13 +225,16 @@ class TorlReferencePolicy(PI05Policy):
 
     @torch.no_grad()
     def _act_with_average(self, on: bool) -> None:
+        """Swap the average in (on) or the trained weights back; a no-op when already so (train() runs every step)."""
+        if on == (self._trained_weights is not None):
+            return
         weights, averages = self._averaged_pairs()
-        if on and self._trained_weights is None:
+        if on:
             self._trained_weights = {
                 n: w.detach().clone() for n, w in zip(self._averaged_names, weights, strict=True)
             }
             torch._foreach_copy_(weights, averages)
-        elif not on and self._trained_weights is not None:
+        else:
             torch._foreach_copy_(weights, [self._trained_weights[n] for n in self._averaged_names])
             self._trained_weights = None
 
