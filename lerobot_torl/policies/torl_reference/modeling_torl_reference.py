@@ -190,10 +190,10 @@ class TorlReferencePolicy(PI05Policy):
         """One buffer per trainable weight under ``ema.``, saved with the checkpoint; starts at the initial weights."""
         # the trained weights, held aside while the average acts (eval mode)
         self._trained_weights: dict[str, Tensor] | None = None
-        trainable = [(n, p) for n, p in self.named_parameters() if p.requires_grad]
         self._averaged_names: tuple[str, ...] = ()
         if self.config.ema_decay is None:
             return
+        trainable = [(n, p) for n, p in self.named_parameters() if p.requires_grad]
         self._averaged_names = tuple(n for n, _ in trainable)
         self.ema = nn.Module()
         self.ema.register_buffer("updates", torch.zeros((), dtype=torch.long))
