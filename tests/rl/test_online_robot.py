@@ -14,7 +14,7 @@ import pytest
 
 from lerobot_torl.data.schema import WRENCH_NAMES
 from tests.robots import fake_camera  # noqa: F401 - registers camera type fake_camera
-from tests.robots.robot_fakes import fake_rig
+from tests.robots.robot_fakes import LOADED_BOX_TIMEOUT_S, fake_rig
 
 # Global count of teleop event polls -> key the scripted operator taps just before that poll.
 # The env polls once per reset-wait iteration and once per control step, so the plan is exact:
@@ -104,11 +104,12 @@ def test_torl_online_on_fake_piper_pika_hardware_virtual_can_pty_fake_pads(
             f"--env.robot.gripper_port={pika.port}",
             f"--env.robot.cameras={{{cams}}}",
             "--env.robot.tactile={left: {type: fake, fz: 0.5, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}",
-            "--env.robot.feedback_timeout_s=0.5",
+            f"--env.robot.feedback_timeout_s={LOADED_BOX_TIMEOUT_S}",
             "--env.robot.rest_timeout_s=2",
             "--env.teleop.type=piper_pika_teleop",
             f"--env.teleop.leader_can_name={leader.channel}",
             "--env.teleop.leader_can_interface=virtual",
+            f"--env.teleop.leader_timeout_s={LOADED_BOX_TIMEOUT_S}",
             "--env.teleop.takeover_input=none",
             f"--env.reference_path={policy_dir}",
             f"--env.token_encoder_path={tok_dir}",

@@ -7,6 +7,11 @@ from contextlib import contextmanager
 
 _channels = itertools.count()
 
+# Staleness limits for tests that stream from the fakes' threads: generous, because a loaded 2-core CI box
+# can stall a thread for hundreds of ms (stop 34 failed on a 425 ms stall of the fake leader); the
+# staleness logic itself is tested with short limits and explicit silences.
+LOADED_BOX_TIMEOUT_S = 2.0
+
 
 def new_channel(tag: str = "arm") -> str:
     # piper_sdk keeps one interface object per CAN name for the life of the process: never reuse one.
@@ -48,8 +53,7 @@ def driver_settings(fake_piper, fake_pika, **overrides):
         "gripper_port": fake_pika.port,
         "tactile": fake_pads(),
         "rest_timeout_s": 3.0,
-        # generous for a loaded CI box; the staleness logic itself is tested with explicit clocks
-        "feedback_timeout_s": 0.5,
+        "feedback_timeout_s": LOADED_BOX_TIMEOUT_S,
     }
     kwargs.update(overrides)
     return PiperPikaSettings(**kwargs)

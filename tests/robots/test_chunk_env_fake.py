@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lerobot_torl.data.schema import STATE_NAMES
-from tests.robots.robot_fakes import fake_pads
+from tests.robots.robot_fakes import LOADED_BOX_TIMEOUT_S, fake_pads
 
 
 def test_chunk_runs_policy_steps_then_human_takeover_then_success(fake_piper, fake_leader, fake_pika):
@@ -23,13 +23,16 @@ def test_chunk_runs_policy_steps_then_human_takeover_then_success(fake_piper, fa
             can_interface="virtual",
             gripper_port=fake_pika.port,
             tactile=fake_pads(),
-            feedback_timeout_s=0.5,
+            feedback_timeout_s=LOADED_BOX_TIMEOUT_S,
             rest_timeout_s=2.0,
         )
     )
     teleop = make_teleoperator_from_config(
         PiperPikaTeleopConfig(
-            leader_can_name=fake_leader.channel, leader_can_interface="virtual", takeover_input="none"
+            leader_can_name=fake_leader.channel,
+            leader_can_interface="virtual",
+            takeover_input="none",
+            leader_timeout_s=LOADED_BOX_TIMEOUT_S,
         )
     )
     env = PiperPikaChunkEnv(robot, teleop, stage="latch_lock", fps=50)

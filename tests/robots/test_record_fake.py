@@ -13,6 +13,7 @@ from lerobot_torl.data import schema
 from tests.robots import fake_camera  # noqa: F401 - registers camera type fake_camera
 from tests.robots.fake_pika import FakePikaDevice
 from tests.robots.fake_piper import FakePiper
+from tests.robots.robot_fakes import LOADED_BOX_TIMEOUT_S
 
 PADS_FLAG = "--robot.tactile={left: {type: fake, fz: 3.0, stale_after_s: 0.1}, right: {type: fake, fz: 1.0, stale_after_s: 0.1}}"
 
@@ -33,11 +34,12 @@ def common_flags(arm, leader, pika, root, repo):
         f"--robot.gripper_port={pika.port}",
         PADS_FLAG,
         "--robot.cameras={wrist: {type: fake_camera, width: 32, height: 24, fps: 30}}",
-        "--robot.feedback_timeout_s=0.5",
+        f"--robot.feedback_timeout_s={LOADED_BOX_TIMEOUT_S}",
         "--robot.rest_timeout_s=2",
         "--teleop.type=piper_pika_teleop",
         f"--teleop.leader_can_name={leader.channel}",
         "--teleop.leader_can_interface=virtual",
+        f"--teleop.leader_timeout_s={LOADED_BOX_TIMEOUT_S}",
         "--teleop.takeover_input=none",
         f"--dataset.repo_id=local/{repo}",
         f"--dataset.root={root}",

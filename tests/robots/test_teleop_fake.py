@@ -14,6 +14,7 @@ from lerobot_torl.robots.teleop.inputs import EvdevPedalInput, QueueInput, pack_
 from lerobot_torl.robots.teleop.intervention import InterventionSettings, InterventionTeleopCore
 from lerobot_torl.robots.teleop.leaders import LeaderError
 from tests.helpers.torl_testing import wait_until
+from tests.robots.robot_fakes import LOADED_BOX_TIMEOUT_S
 
 
 @pytest.fixture
@@ -25,7 +26,10 @@ def keys():
 def teleop(fake_leader, keys):
     core = InterventionTeleopCore(
         InterventionSettings(
-            leader_can_name=fake_leader.channel, leader_can_interface="virtual", takeover_input="none"
+            leader_can_name=fake_leader.channel,
+            leader_can_interface="virtual",
+            takeover_input="none",
+            leader_timeout_s=LOADED_BOX_TIMEOUT_S,
         ),
         inputs=[keys],
     )
@@ -122,6 +126,7 @@ def test_pika_sense_drives_gripper_and_its_button_takes_over(fake_leader, fake_s
             sense_port=fake_sense.port,
             takeover_input="sense_button",
             takeover_mode="hold",
+            leader_timeout_s=LOADED_BOX_TIMEOUT_S,
         )
     )
     core.connect()
@@ -149,11 +154,33 @@ def test_silent_leader_is_reported():
         core.connect()
 
 
+def test_a_leader_that_stops_streaming_stops_the_read_and_names_the_flag(fake_leader):
+    core = InterventionTeleopCore(
+        InterventionSettings(
+            leader_can_name=fake_leader.channel,
+            leader_can_interface="virtual",
+            takeover_input="none",
+            leader_timeout_s=0.05,
+        )
+    )
+    core.connect()
+    try:
+        core.get_action()
+        fake_leader.silent.set()
+        assert wait_until(lambda: core.leader.age() > 0.05)
+        with pytest.raises(LeaderError, match="went silent .*limit 50 ms, --teleop.leader_timeout_s"):
+            core.get_action()
+    finally:
+        core.disconnect()
+
+
 def test_settings_validation():
     with pytest.raises(ConfigError, match="releases"):
         InterventionSettings(takeover_input="terminal", takeover_mode="hold")
     with pytest.raises(ConfigError, match="gripper_source"):
         InterventionSettings(gripper_source="joystick")
+    with pytest.raises(ConfigError, match="leader_timeout_s"):
+        InterventionSettings(leader_timeout_s=0)
 
 
 def test_lerobot_teleoperator_exposes_hil_events(fake_leader):
@@ -167,6 +194,7 @@ def test_lerobot_teleoperator_exposes_hil_events(fake_leader):
         leader_can_interface="virtual",
         takeover_input="none",
         start_intervening=True,
+        leader_timeout_s=LOADED_BOX_TIMEOUT_S,
     )
     teleop = make_teleoperator_from_config(config)
     assert type(teleop).__name__ == "PiperPikaTeleop"

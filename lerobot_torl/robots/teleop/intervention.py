@@ -30,6 +30,9 @@ class InterventionSettings:
     # --- leader ---
     leader_can_name: str = "can_leader"  # CAN interface of the leader Piper (its own adapter)
     leader_can_interface: str = "socketcan"  # "virtual" in tests
+    # A read fails when the leader's last control frame is older than this [s] (a loose cable or a
+    # powered-off leader stops the episode instead of replaying a stale pose).
+    leader_timeout_s: float = 0.2
     configure_leader_mode: bool = (
         False  # send MasterSlaveConfig(0xFA) on connect (then power-cycle the leader)
     )
@@ -66,6 +69,8 @@ class InterventionSettings:
             raise ConfigError(
                 f"takeover_input must be keyboard, terminal, pedal, sense_button or none, got '{self.takeover_input}'"
             )
+        if not self.leader_timeout_s > 0:
+            raise ConfigError(f"leader_timeout_s must be > 0 seconds, got {self.leader_timeout_s}")
         if self.takeover_mode not in ("toggle", "hold"):
             raise ConfigError(f"takeover_mode must be 'toggle' or 'hold', got '{self.takeover_mode}'")
         if self.takeover_mode == "hold" and self.takeover_input == "terminal":
@@ -86,7 +91,11 @@ class InterventionTeleopCore:
         self.settings = settings
         s = settings
         self.leader = leader or PiperLeaderArm(
-            s.leader_can_name, s.leader_can_interface, s.leader_gripper_scale, s.configure_leader_mode
+            s.leader_can_name,
+            s.leader_can_interface,
+            s.leader_gripper_scale,
+            s.configure_leader_mode,
+            max_age_s=s.leader_timeout_s,
         )
         needs_sense = s.gripper_source == "pika_sense" or s.takeover_input == "sense_button"
         self.sense = sense or (PikaSenseGripper(s.sense_port) if needs_sense else None)

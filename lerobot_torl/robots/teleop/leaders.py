@@ -76,7 +76,8 @@ class PiperLeaderArm:
         """(joints [rad], gripper opening [m] or None when the leader reports no gripper)."""
         if self.age() > self.max_age_s:
             raise LeaderError(
-                f"leader Piper on CAN '{self.can_name}' went silent ({self.age() * 1000:.0f} ms)"
+                f"leader Piper on CAN '{self.can_name}' went silent ({self.age() * 1000:.0f} ms, limit "
+                f"{self.max_age_s * 1000:.0f} ms, --teleop.leader_timeout_s); check its CAN cable and power"
             )
         ctrl = self.piper.GetArmJointCtrl().joint_ctrl
         joints = (
