@@ -70,9 +70,11 @@ class Recipe:
 
 # latch_torl / latch_none: teleoperation-like demonstrations at 32 px (the card's recipe). egg_torl: clean-expert
 # demonstrations with DART-style execution noise, 64 px, the wider small backbone, per-horizon delta units and the
-# state on the action expert (noised in training), kept at 2000 of 4000 steps. No cup recipe reaches
-# the bar yet (docs/reference.md); the cup trains with the egg's, the best one measured on it. The fusion=none
-# peer gets its torl's budget (the shipped latch_none is the 4000-step run; latch_torl's card scores both).
+# state on the action expert (noised in training), kept at 2000 of 4000 steps. cup_torl: the egg's recipe on
+# demonstrations whose grasp lands off the cup's centre and that never retry at the rim, every chunk dimension an
+# absolute command and ACT's L1 objective in place of flow matching, kept at the end of its 4000-step schedule.
+# The fusion=none peer gets its torl's budget (the shipped latch_none is the 4000-step run; latch_torl's card
+# scores both).
 _LATCH_RECIPE = Recipe(
     episodes=60,
     record_flags=(),
@@ -97,7 +99,25 @@ _CORRECTIVE_64PX_RECIPE = Recipe(
     contact_replanning=False,
     seconds_per_step=0.8,
 )
-RECIPES = {"coffee_cup": _CORRECTIVE_64PX_RECIPE, "latch": _LATCH_RECIPE, "egg": _CORRECTIVE_64PX_RECIPE}
+_CUP_RECIPE = Recipe(
+    episodes=100,
+    record_flags=(
+        *_CORRECTIVE_64PX_RECIPE.record_flags,
+        "--cup_grasp_offset=0.012",
+        "--cup_rim_retries=0",
+    ),
+    policy_flags=(
+        *_CORRECTIVE_64PX_RECIPE.policy_flags,
+        "--policy.joint_delta=false",
+        "--policy.gripper_delta=false",
+        "--policy.action_objective=regression",
+    ),
+    steps=4000,
+    kept_step=4000,
+    contact_replanning=False,
+    seconds_per_step=0.7,
+)
+RECIPES = {"coffee_cup": _CUP_RECIPE, "latch": _LATCH_RECIPE, "egg": _CORRECTIVE_64PX_RECIPE}
 
 
 def shipped_reference(task: str, fusion: str) -> Path | None:

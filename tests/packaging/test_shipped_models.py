@@ -43,6 +43,33 @@ def test_shipped_model_has_the_layout_and_no_machine_paths(model):
     assert "lerobot-eval" in card and "held-out" in card
 
 
+def _flag_value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+@pytest.mark.parametrize("fusion", ["torl", "none"])
+def test_the_demo_retrains_each_shipped_reference_with_the_flags_it_was_trained_with(fusion):
+    """--from_scratch=true reruns RECIPES: every --policy.* flag of a subtask's recipe must be what the shipped
+    reference's config.json holds, and the kept checkpoint's execution settings what ship_model.py wrote."""
+    from lerobot_torl.demo import RECIPE_CHUNK, RECIPES, SUBTASKS, shipped_reference
+
+    checked = 0
+    for task in SUBTASKS:
+        model = shipped_reference(task, fusion)
+        if model is None:
+            continue
+        config = json.loads((model / "config.json").read_text())
+        for flag in RECIPES[task].policy_flags:
+            key, value = flag.removeprefix("--policy.").split("=", 1)
+            assert config[key] == _flag_value(value), f"{model.name}: {key}={config[key]!r}, recipe {flag}"
+        assert config["n_action_steps"] == RECIPE_CHUNK and config["fusion"] == fusion, model.name
+        checked += 1
+    assert checked, f"no shipped fusion={fusion} reference"
+
+
 def test_the_refined_policy_ships_with_its_parts_and_names_the_reference_beside_it():
     config = json.loads((MODELS / "latch_torl_refined" / "config.json").read_text())
     assert config["type"] == "torl" and config["reference_path"] == "../latch_torl"
