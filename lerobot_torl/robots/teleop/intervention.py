@@ -30,8 +30,9 @@ class InterventionSettings:
     # --- leader ---
     leader_can_name: str = "can_leader"  # CAN interface of the leader Piper (its own adapter)
     leader_can_interface: str = "socketcan"  # "virtual" in tests
-    # A read fails when the leader's last control frame is older than this [s] (a loose cable or a
-    # powered-off leader stops the episode instead of replaying a stale pose).
+    # A read fails when the newest sample of a leader device (the arm's control frames, the Pika Sense's
+    # trigger) is older than this [s]: a loose cable or a powered-off leader stops the episode instead of
+    # replaying a stale pose.
     leader_timeout_s: float = 0.2
     configure_leader_mode: bool = (
         False  # send MasterSlaveConfig(0xFA) on connect (then power-cycle the leader)
@@ -98,7 +99,9 @@ class InterventionTeleopCore:
             max_age_s=s.leader_timeout_s,
         )
         needs_sense = s.gripper_source == "pika_sense" or s.takeover_input == "sense_button"
-        self.sense = sense or (PikaSenseGripper(s.sense_port) if needs_sense else None)
+        self.sense = sense or (
+            PikaSenseGripper(s.sense_port, max_age_s=s.leader_timeout_s) if needs_sense else None
+        )
         if inputs is None:
             inputs = []
             if s.takeover_input in ("keyboard", "terminal", "pedal"):

@@ -95,15 +95,19 @@ class PiperLeaderArm:
 
 
 class PikaSenseGripper:
-    def __init__(self, port: str, baudrate: int = 460800):
+    def __init__(self, port: str, baudrate: int = 460800, max_age_s: float = 0.2):
         self.sense = PikaSense(port, baudrate)
+        self.max_age_s = max_age_s
 
     def connect(self) -> None:
         self.sense.connect()
 
     def opening(self) -> float:
-        if self.sense.age() > 0.2:
-            raise LeaderError(f"Pika Sense on {self.sense.port} went silent; check its USB cable")
+        if self.sense.age() > self.max_age_s:
+            raise LeaderError(
+                f"Pika Sense on {self.sense.port} went silent ({self.sense.age() * 1000:.0f} ms, limit "
+                f"{self.max_age_s * 1000:.0f} ms, --teleop.leader_timeout_s); check its USB cable"
+            )
         return self.sense.opening()
 
     def button(self) -> bool:
