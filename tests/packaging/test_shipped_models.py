@@ -54,7 +54,7 @@ def _flag_value(text: str):
 def test_the_demo_retrains_each_shipped_reference_with_the_flags_it_was_trained_with(fusion):
     """--from_scratch=true reruns RECIPES: every --policy.* flag of a subtask's recipe must be what the shipped
     reference's config.json holds, and the kept checkpoint's execution settings what ship_model.py wrote."""
-    from lerobot_torl.demo import RECIPE_CHUNK, RECIPES, SUBTASKS, shipped_reference
+    from lerobot_torl.demo import RECIPES, SUBTASKS, shipped_reference
 
     checked = 0
     for task in SUBTASKS:
@@ -65,7 +65,12 @@ def test_the_demo_retrains_each_shipped_reference_with_the_flags_it_was_trained_
         for flag in RECIPES[task].policy_flags:
             key, value = flag.removeprefix("--policy.").split("=", 1)
             assert config[key] == _flag_value(value), f"{model.name}: {key}={config[key]!r}, recipe {flag}"
-        assert config["n_action_steps"] == RECIPE_CHUNK and config["fusion"] == fusion, model.name
+        for setting in RECIPES[task].execution(fusion):
+            key, value = setting.split("=", 1)
+            assert config[key] == _flag_value(value), (
+                f"{model.name}: {key}={config[key]!r}, shipped with {setting}"
+            )
+        assert config["fusion"] == fusion, model.name
         checked += 1
     assert checked, f"no shipped fusion={fusion} reference"
 
