@@ -185,8 +185,9 @@ class TorlReferenceConfig(PI05Config):
     # How the joint variable (delta chunk [+ future wrench]) is learnt. "flow": pi0.5's flow matching (the paper).
     # "regression": the same backbone, expert and heads predict it in one pass from a fixed input (flow time 1,
     #   zero noise: the chunk tokens carry no sample), trained with ACT's L1 loss; sampling is that one pass, so
-    #   num_inference_steps and inference_noise_scale do not apply. A diagnostic baseline that separates the
-    #   objective from the architecture (docs/reference.md, learnability ladder), not the paper's method.
+    #   num_inference_steps and inference_noise_scale do not apply. Not the paper's method: it separates the
+    #   objective from the architecture, and is the shipped cup reference's objective (docs/reference.md, learnability
+    #   ladder, session 24).
     action_objective: str = "flow"
 
     # Peak / final learning rate of pi0.5's AdamW + cosine preset. None picks by backbone (LEARNING_RATES): pi05
