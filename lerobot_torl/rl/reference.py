@@ -46,6 +46,41 @@ class WrenchHistory:
         return self.buffer.history()[0]
 
 
+class BasePlan:
+    """What the base route (every chunk outside a refiner's window) executes, per episode.
+
+    ``steps`` = K (the default, the paper's K-step receding horizon): each query's A_ref. ``steps`` = a
+    multiple of K: the reference's chunk of the query that started the plan, for ``steps`` steps, K at a
+    time; the queries in between still run (the estimator routes on each) but their A_ref is not executed.
+    It is how a reference that needs its whole chunk (the shipped ``cup_torl``: 22/30 whole, 8/30 at
+    K = 10; docs/online.md, "The reference inside Stage II") runs as it was scored. A chunk the base
+    did not execute (a refiner's) ends the plan: the next base chunk starts a new one.
+    """
+
+    def __init__(self, steps: int, chunk: int, flag: str = "--base_chunk_steps"):
+        if steps < chunk or steps % chunk:
+            raise ValueError(f"{flag}={steps} must be a positive multiple of K={chunk}")
+        self.steps, self.chunk, self.flag = steps, chunk, flag
+        self.reset()
+
+    def reset(self) -> None:
+        self.plan: np.ndarray | None = None
+        self.used = 0
+
+    def next_chunk(self, query: ReferenceQuery) -> np.ndarray:
+        """The K steps the base route executes after ``query``."""
+        if self.steps == self.chunk:
+            return query.a_ref
+        if self.plan is None or self.used >= self.steps:
+            if query.a_plan is None or len(query.a_plan) < self.steps:
+                got = "no whole chunk" if query.a_plan is None else f"a {len(query.a_plan)}-step chunk"
+                raise ValueError(f"{self.flag}={self.steps}: the reference gives {got}")
+            self.plan, self.used = query.a_plan[: self.steps], 0
+        out = self.plan[self.used : self.used + self.chunk]
+        self.used += self.chunk
+        return out
+
+
 class TorlReferenceSide:
     """A trained ``torl_reference`` policy (+ its pre-processor and the frozen token encoder) as the reference.
 
@@ -152,10 +187,12 @@ class TorlReferenceSide:
             if result.wrench_future is not None
             else np.repeat(w[None], k, axis=0)
         )
+        plan = result.actions_absolute[0].float().cpu().numpy()
         return ReferenceQuery(
             z_vla=result.z_vla[0].float().cpu().numpy(),
             proprio=raw[schema.STATE].reshape(-1).detach().cpu().numpy().astype(np.float32),
-            a_ref=result.actions_absolute[0, :k].float().cpu().numpy(),
+            a_ref=plan[:k],
+            a_plan=plan,
             w_ref=w_ref,
             wrench=w,
             wrench_history=np.asarray(wrench_history, np.float32),

@@ -74,6 +74,42 @@ def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_r
     assert not np.allclose(queries[1].wrench_history, queries[0].wrench_history)
 
 
+def test_the_base_route_can_run_the_reference_chunk_for_several_queries(small_reference, tmp_path):
+    """K = 5, --policy.base_chunk_steps=10 (the small reference's whole chunk): the base executes the first
+    query's chunk for 10 steps, although the reference is still queried every K steps (the estimator routes
+    on each), then the third query's."""
+    from lerobot_torl.policies.torl.configuration_torl import TorlConfig
+    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
+
+    policy_dir, tok_dir, _ = small_reference
+    cfg = TorlConfig(
+        reference_path=str(policy_dir), token_encoder_path=str(tok_dir), chunk_steps=5, base_chunk_steps=10
+    )
+    policy = TorlPolicy.from_pretrained(save_torl_policy(tmp_path / "torl", cfg))
+    policy.reset()
+    rng = np.random.default_rng(0)
+    queries = []
+    original = policy.reference.query_lerobot
+    policy.reference.query_lerobot = lambda raw, history: (
+        queries.append(original(raw, history)) or queries[-1]
+    )
+    actions = np.stack(
+        [policy.select_action(lerobot_batch(sim_like_observation(rng)))[0].numpy() for _ in range(12)]
+    )
+    assert len(queries) == 3 and policy.route_counts == {"base": 3}  # steps 0, 5 and 10
+    assert queries[0].a_plan.shape == (10, 7)
+    np.testing.assert_allclose(actions[:10], queries[0].a_plan, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(actions[5:10], queries[1].a_ref)  # the second query's chunk was not executed
+    np.testing.assert_allclose(actions[10:], queries[2].a_plan[:2], rtol=1e-5, atol=1e-6)
+
+
+def test_base_chunk_steps_must_be_a_multiple_of_k():
+    from lerobot_torl.policies.torl.configuration_torl import TorlConfig
+
+    with pytest.raises(ConfigError, match="--policy.base_chunk_steps=15 must be a positive multiple"):
+        TorlConfig(reference_path="x", base_chunk_steps=15)
+
+
 def test_fixed_route_must_have_a_refiner():
     from lerobot_torl.policies.torl.configuration_torl import TorlConfig
 

@@ -59,6 +59,9 @@ class TorlDeployConfig:
     task_description: str = ""
     # K executed steps per reference query
     chunk_steps: int = 10
+    # steps of one reference chunk the base route executes (a multiple of chunk_steps; None = chunk_steps, the
+    # paper): give the torl-online run's --base_chunk_steps, so the refiner is deployed as it was trained
+    base_chunk_steps: int | None = None
     # true: a self-contained policy to ship (models/, the Hub): the token encoder, estimator and refiner checkpoints
     # are copied into <output_dir>/parts/ and every path is written relative to output_dir (the reference, which
     # can be GBs, stays where it is, named relative to output_dir; refiners without their optimiser state); false:
@@ -112,6 +115,7 @@ def run(cfg: TorlDeployConfig) -> Path:
         fixed_route=cfg.fixed_route,
         task_description=cfg.task_description,
         chunk_steps=cfg.chunk_steps,
+        base_chunk_steps=cfg.base_chunk_steps,
     )
     with staged_output(out, overwrite=True) as staging:
         if cfg.bundle:

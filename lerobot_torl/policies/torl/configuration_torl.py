@@ -33,11 +33,22 @@ class TorlConfig(InferenceOnlyConfig):
     fixed_route: str = "base"  # route of every chunk when there is no estimator
     task_description: str = ""  # language instruction given to the reference when the batch carries none
     chunk_steps: int = 10  # K executed steps per reference query [paper]
+    # Steps of one reference chunk the base route executes before it adopts a new one (a multiple of
+    # chunk_steps; the reference is still queried every K steps for the estimator). None = chunk_steps [paper].
+    # [decision] 50 for a reference that needs its whole chunk (cup_torl; docs/online.md).
+    base_chunk_steps: int | None = None
     device: str | None = "cpu"
     push_to_hub: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.base_chunk_steps is not None and (
+            self.base_chunk_steps < self.chunk_steps or self.base_chunk_steps % self.chunk_steps
+        ):
+            raise ConfigError(
+                f"--policy.base_chunk_steps={self.base_chunk_steps} must be a positive multiple of "
+                f"--policy.chunk_steps={self.chunk_steps}"
+            )
         if self.fixed_route != "base" and self.fixed_route not in self.refiners:
             raise ConfigError(
                 f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}"

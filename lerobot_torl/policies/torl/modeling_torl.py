@@ -1,7 +1,8 @@
 """``TorlPolicy``: frozen reference -> stage estimator -> route gate -> refiner or base, K-step receding horizon.
 
 Every K steps (per batch row) it runs one reference query (A_ref, W_ref, z_vla from a single VLA forward),
-routes it (estimator + gate, or ``fixed_route``), and queues either the refiner's chunk or A_ref; the
+routes it (estimator + gate, or ``fixed_route``), and queues either the refiner's chunk or the base route's
+(A_ref, or with ``base_chunk_steps`` the next K steps of the reference chunk it is executing); the
 other steps pop the queue. The wrench history the refiners and the estimator need is kept from the
 per-step ``observation.wrench`` it sees.
 """
@@ -19,7 +20,7 @@ from torch import Tensor
 
 from lerobot_torl.data.schema import WRENCH
 from lerobot_torl.rl.config import ContextDims
-from lerobot_torl.rl.reference import TorlReferenceSide, WrenchHistory
+from lerobot_torl.rl.reference import BasePlan, TorlReferenceSide, WrenchHistory, token_encoder_width
 from lerobot_torl.rl.refiner.context import stack_queries
 from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
 from lerobot_torl.rl.stage.gate import BASE_ROUTE, RouteGate, default_route_map
@@ -28,10 +29,11 @@ from .configuration_torl import TorlConfig
 
 
 class _Row:
-    """Per-environment state: wrench history, action queue, router, last route."""
+    """Per-environment state: wrench history, action queue, router, last route, the base route's plan."""
 
-    def __init__(self, dims: ContextDims, router):
+    def __init__(self, dims: ContextDims, router, base_chunk_steps: int):
         self.history = WrenchHistory(dims)
+        self.base_plan = BasePlan(base_chunk_steps, dims.chunk, flag="--policy.base_chunk_steps")
         self.queue: deque[np.ndarray] = deque()
         self.router = router
         self.route = BASE_ROUTE
@@ -61,6 +63,8 @@ class TorlPolicy(PreTrainedPolicy):
                 widths.add(self.estimator.cfg.dims.z_vla)
         if len(widths) > 1:
             raise ValueError(f"refiners/estimator disagree on the z_vla width: {sorted(widths)}")
+        if not widths and parts.token_encoder_path:  # no refiner or z_vla estimator: the encoder's own width
+            widths.add(token_encoder_width(parts.token_encoder_path, flag_prefix="--policy."))
         self.dims = ContextDims(
             z_vla=widths.pop() if widths else ContextDims().z_vla, chunk=config.chunk_steps
         )
@@ -158,7 +162,8 @@ class TorlPolicy(PreTrainedPolicy):
         row.route = route
         self.route_counts[route] = self.route_counts.get(route, 0) + 1
         if route == BASE_ROUTE or route not in self.refiners:
-            return query.a_ref
+            return row.base_plan.next_chunk(query)
+        row.base_plan.reset()  # a refiner's chunk moves the arm off the base's plan
         actor, normalizer, _ = self.refiners[route]
         return policy_chunk(actor, normalizer, stack_queries([query]))[0].cpu().numpy()
 
@@ -172,7 +177,9 @@ class TorlPolicy(PreTrainedPolicy):
         state, wrench = batch[OBS_STATE], batch[WRENCH]
         batch_size = state.shape[0]
         while len(self._rows) < batch_size:
-            self._rows.append(_Row(self.dims, self._router()))
+            self._rows.append(
+                _Row(self.dims, self._router(), self.config.base_chunk_steps or self.config.chunk_steps)
+            )
         tasks = batch.get("task")
         actions = []
         for b, row in enumerate(self._rows[:batch_size]):

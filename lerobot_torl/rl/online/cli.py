@@ -225,6 +225,10 @@ class TorlOnlineConfig:
     mode: str = "single"
     learner_host: str = "127.0.0.1"  # actor mode: where the learner listens
     learner_port: int = 50051
+    # Steps of one reference chunk the base route (every chunk outside the refiner's window) executes before it
+    # adopts a new one; a multiple of K. None = K, the paper's receding horizon. 50 for cup_torl (docs/online.md).
+    # torl-deploy --base_chunk_steps must match.
+    base_chunk_steps: int | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in ("single", "learner", "actor"):
@@ -255,6 +259,11 @@ class TorlOnlineConfig:
         check_range("--eval_episodes", self.eval_episodes, low=0, allow_none=True)
         check_range("--torch_threads", self.torch_threads, low=0)
         check_range("--learner_port", self.learner_port, 1, 65535)
+        k = ContextDims().chunk
+        if self.base_chunk_steps is not None and (self.base_chunk_steps < k or self.base_chunk_steps % k):
+            raise ConfigError(
+                f"--base_chunk_steps={self.base_chunk_steps} must be a positive multiple of K={k}"
+            )
         if self.eval_episodes is None:
             self.eval_episodes = 0 if on_robot else 30
 
@@ -291,6 +300,7 @@ def run(cfg: TorlOnlineConfig) -> dict:
             device=cfg.device,
             resume=cfg.resume or cfg.eval_only,
             wait_for_learner=cfg.wait_for_learner,
+            base_chunk_steps=cfg.base_chunk_steps,
         )
         if cfg.mode != "single":
             from lerobot_torl.rl.online.remote import run_actor, serve_learner
@@ -313,6 +323,7 @@ def run(cfg: TorlOnlineConfig) -> dict:
         summary = {
             "variant": cfg.variant,
             "stage": cfg.stage,
+            "base_chunk_steps": runner.base_plan.steps,
             "learner_steps": runner.learner.step_count,
             "online_chunks": runner.online_chunks(),
             "warmup_chunks": runner.warmup_chunks(),

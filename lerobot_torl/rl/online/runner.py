@@ -39,6 +39,7 @@ from lerobot_torl.rl.online.episode_log import (
     read_episode_log,
 )
 from lerobot_torl.rl.online.protocol import ChunkEnv, ReferenceSide
+from lerobot_torl.rl.reference import BasePlan
 from lerobot_torl.rl.refiner.chunks import count_takeovers
 from lerobot_torl.rl.refiner.context import ReferenceQuery, stack_queries
 from lerobot_torl.rl.refiner.learner import Learner, policy_chunk
@@ -126,8 +127,12 @@ class OnlineRunner:
         progress: bool = True,
         wait_for_learner: bool = False,
         max_idle_episodes: int = 20,
+        base_chunk_steps: int | None = None,
     ):
+        """``base_chunk_steps``: how many steps of one reference chunk the base route executes (``BasePlan``;
+        None = K, the paper's receding horizon)."""
         self.env, self.reference = env, reference
+        self.base_plan = BasePlan(base_chunk_steps or refiner.dims.chunk, refiner.dims.chunk)
         self.schedule = schedule
         self.out = Path(output_dir)
         self.seed = seed
@@ -271,14 +276,20 @@ class OnlineRunner:
         store: bool = True,
         seed: int | None = None,
     ) -> EpisodeStats:
-        """One episode. Only chunks routed to the refiner (the env's ``in_window``) are its transitions: outside the window the reference chunk is executed and nothing is stored.
+        """One episode. Only chunks routed to the refiner (the env's ``in_window``) are its transitions: outside the window the base route executes the reference (``BasePlan``) and nothing is stored.
         The last chunk before a window exit is stored with ``segment_end``: it bootstraps onto the first
-        out-of-window context like a time-limit cut, and is never a boundary (docs/online.md)."""
+        out-of-window context like a time-limit cut, and is never a boundary (docs/online.md).
+
+        Inside the window the refiner's chunk runs (``use_actor``) or, while collecting warmup data, the query's
+        A_ref; the reference's own trials (``use_actor`` and ``store`` both off) have no refiner, so there the base
+        route runs every chunk, as the deployed ``torl`` policy without refiners does."""
         start = time.perf_counter()
         episode = self.replay.next_episode_index
         dims = self.learner.refiner_cfg.dims
         obs = self.env.reset(seed=seed)
         self.reference.reset()
+        self.base_plan.reset()
+        has_refiner = use_actor or store
         query = self.reference.query(obs).validated(dims)  # an estimator-routed reference routes here
         active = self.env.in_window(obs)
         human_flags, chunks, success, stored = [], 0, False, 0
@@ -287,7 +298,11 @@ class OnlineRunner:
             stage = self.env.stage_index(obs)
             if use_actor:
                 version = self.snapshot.refresh()
-            proposal = self._act(query, use_actor and active, explore=phase == "online")
+            if active and has_refiner:
+                proposal = self._act(query, use_actor, explore=phase == "online")
+                self.base_plan.reset()  # the base did not execute this chunk: its plan no longer applies
+            else:
+                proposal = self.base_plan.next_chunk(query)
             obs, outcome = self.env.execute(proposal, allow_intervention=allow_intervention)
             end = outcome.terminated or outcome.truncated
             next_query = None if outcome.terminated else self.reference.query(obs).validated(dims)

@@ -35,7 +35,9 @@ class ReferenceQuery:
     z_vla: (D,) compact VLA token. proprio: (7,) q_t at query time (rad, m). a_ref: (K, 7) first K steps of
     the reference chunk, absolute joint targets. w_ref: (K, 12) predicted wrench, absolute (residuals
     already added back to w_t). wrench: (12,) current measured w_t. wrench_history: (J, 12) measured
-    samples oldest first, raw (the last one is w_t; the refiner centres them itself).
+    samples oldest first, raw (the last one is w_t; the refiner centres them itself). a_plan: (H, 7) the
+    reference's whole absolute chunk (H >= K), when the reference predicts one; not part of the context, only
+    what a base route that runs the reference's chunk for longer than K steps executes (``BasePlan``).
     """
 
     z_vla: np.ndarray
@@ -44,6 +46,7 @@ class ReferenceQuery:
     w_ref: np.ndarray
     wrench: np.ndarray
     wrench_history: np.ndarray
+    a_plan: np.ndarray | None = None
 
     def validated(self, dims: ContextDims) -> "ReferenceQuery":
         """Float32 copies with the shapes of ``dims``; a wrong shape or a NaN names the field."""
@@ -55,7 +58,16 @@ class ReferenceQuery:
             if not np.isfinite(value).all():
                 raise ValueError(f"ReferenceQuery.{name} contains NaN or inf")
             out[name] = value
-        return ReferenceQuery(**out)
+        plan = None
+        if self.a_plan is not None:
+            plan = np.asarray(self.a_plan, dtype=np.float32)
+            if plan.ndim != 2 or plan.shape[0] < dims.chunk or plan.shape[1] != dims.action:
+                raise ValueError(
+                    f"ReferenceQuery.a_plan has shape {plan.shape}, expected (H >= {dims.chunk}, {dims.action})"
+                )
+            if not np.isfinite(plan).all():
+                raise ValueError("ReferenceQuery.a_plan contains NaN or inf")
+        return ReferenceQuery(**out, a_plan=plan)
 
     def as_dict(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name) for name in CONTEXT_FIELDS}
