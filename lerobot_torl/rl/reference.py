@@ -7,6 +7,7 @@ one ``reference_query`` per chunk gives A_ref, W_ref (absolute) and z_vla. The s
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from typing import Any
 
@@ -47,14 +48,14 @@ class WrenchHistory:
 
 
 class BasePlan:
-    """What the base route (every chunk outside a refiner's window) executes, per episode.
+    """The reference's action the K steps after each query stand for (A_ref, W_ref), per episode.
 
-    ``steps`` = K (the default, the paper's K-step receding horizon): each query's A_ref. ``steps`` = a
-    multiple of K: the reference's chunk of the query that started the plan, for ``steps`` steps, K at a
-    time; the queries in between still run (the estimator routes on each) but their A_ref is not executed.
-    It is how a reference that needs its whole chunk (the shipped ``cup_torl``: 22/30 whole, 8/30 at
-    K = 10; docs/online.md, "The reference inside Stage II") runs as it was scored. A chunk the base
-    did not execute (a refiner's) ends the plan: the next base chunk starts a new one.
+    ``steps`` = K (the default, the paper's K-step receding horizon): each query's own first K steps.
+    ``steps`` = a multiple of K: the chunk of the query that started the plan, ``steps`` steps of it, K at a
+    time; the queries in between still run (the estimator routes on each) but their own chunks are not used.
+    The base route executes that A_ref and a refiner sees it in its context and is pulled to it by its BC term,
+    so the reference it refines is the reference as it was scored. It is how a reference that needs its whole chunk (the shipped ``cup_torl``:
+    22/30 whole, 8/30 at K = 10; docs/online.md, "The base route's horizon") runs inside Stage II.
     """
 
     def __init__(self, steps: int, chunk: int, flag: str = "--base_chunk_steps"):
@@ -64,21 +65,23 @@ class BasePlan:
         self.reset()
 
     def reset(self) -> None:
-        self.plan: np.ndarray | None = None
+        self.plan: tuple[np.ndarray, np.ndarray] | None = None
         self.used = 0
 
-    def next_chunk(self, query: ReferenceQuery) -> np.ndarray:
-        """The K steps the base route executes after ``query``."""
+    def apply(self, query: ReferenceQuery) -> ReferenceQuery:
+        """``query`` with A_ref and W_ref the plan's next K steps (the query itself when ``steps`` = K)."""
         if self.steps == self.chunk:
-            return query.a_ref
+            return query
         if self.plan is None or self.used >= self.steps:
-            if query.a_plan is None or len(query.a_plan) < self.steps:
-                got = "no whole chunk" if query.a_plan is None else f"a {len(query.a_plan)}-step chunk"
-                raise ValueError(f"{self.flag}={self.steps}: the reference gives {got}")
-            self.plan, self.used = query.a_plan[: self.steps], 0
-        out = self.plan[self.used : self.used + self.chunk]
+            for name in ("a_plan", "w_plan"):
+                plan = getattr(query, name)
+                if plan is None or len(plan) < self.steps:
+                    got = "no whole chunk" if plan is None else f"a {len(plan)}-step chunk"
+                    raise ValueError(f"{self.flag}={self.steps}: the reference gives {got} ({name})")
+            self.plan, self.used = (query.a_plan[: self.steps], query.w_plan[: self.steps]), 0
+        window = slice(self.used, self.used + self.chunk)
         self.used += self.chunk
-        return out
+        return dataclasses.replace(query, a_ref=self.plan[0][window], w_ref=self.plan[1][window])
 
 
 class TorlReferenceSide:
@@ -182,18 +185,19 @@ class TorlReferenceSide:
             raise ValueError(
                 f"the reference predicts {result.actions_absolute.shape[1]} steps, fewer than K={k}"
             )
-        w_ref = (
-            result.wrench_future[0, :k].cpu().numpy()
-            if result.wrench_future is not None
-            else np.repeat(w[None], k, axis=0)
-        )
         plan = result.actions_absolute[0].float().cpu().numpy()
+        w_plan = (
+            result.wrench_future[0].float().cpu().numpy()
+            if result.wrench_future is not None
+            else np.repeat(w[None], len(plan), axis=0)
+        )
         return ReferenceQuery(
             z_vla=result.z_vla[0].float().cpu().numpy(),
             proprio=raw[schema.STATE].reshape(-1).detach().cpu().numpy().astype(np.float32),
             a_ref=plan[:k],
             a_plan=plan,
-            w_ref=w_ref,
+            w_ref=w_plan[:k],
+            w_plan=w_plan,
             wrench=w,
             wrench_history=np.asarray(wrench_history, np.float32),
         )

@@ -34,10 +34,29 @@ def lerobot_batch(obs):
     return batch
 
 
+def run_recording_queries(cfg, directory, steps: int):
+    """Save and load ``cfg`` as a ``torl`` policy, run it ``steps`` steps on sim-like observations; return the policy,
+    the reference queries it made and the actions it took."""
+    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
+
+    saved = save_torl_policy(directory, cfg)
+    policy = TorlPolicy.from_pretrained(saved)
+    policy.reset()
+    rng = np.random.default_rng(0)
+    queries = []
+    original = policy.reference.query_lerobot
+    policy.reference.query_lerobot = lambda raw, history: (
+        queries.append(original(raw, history)) or queries[-1]
+    )
+    actions = np.stack(
+        [policy.select_action(lerobot_batch(sim_like_observation(rng)))[0].numpy() for _ in range(steps)]
+    )
+    return policy, queries, actions
+
+
 @pytest.mark.parametrize("route", ["latch_lock", "base"])
 def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_reference, tmp_path, route):
     from lerobot_torl.policies.torl.configuration_torl import TorlConfig
-    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
     from lerobot_torl.rl.refiner.context import stack_queries
     from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
 
@@ -49,17 +68,8 @@ def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_r
         refiners={"latch_lock": str(refiner)},
         fixed_route=route,
     )
-    saved = save_torl_policy(tmp_path / "torl", cfg)
-    policy = TorlPolicy.from_pretrained(saved)
-    assert json.loads((saved / "config.json").read_text())["type"] == "torl"
-    policy.reset()
-    rng = np.random.default_rng(0)
-    queries = []
-    original = policy.reference.query_lerobot
-    policy.reference.query_lerobot = lambda raw, history: (
-        queries.append(original(raw, history)) or queries[-1]
-    )
-    actions = [policy.select_action(lerobot_batch(sim_like_observation(rng)))[0].numpy() for _ in range(12)]
+    policy, queries, actions = run_recording_queries(cfg, tmp_path / "torl", 12)
+    assert json.loads((tmp_path / "torl" / "config.json").read_text())["type"] == "torl"
     assert len(queries) == 2 and int(policy.queries) == 2  # steps 0 and 10
     first = queries[0].validated(ContextDims(z_vla=width))
     if route == "base":
@@ -68,7 +78,7 @@ def test_torl_policy_queries_every_k_steps_and_executes_the_routed_chunk(small_r
         actor, normalizer, _ = load_actor(refiner)
         expected = policy_chunk(actor, normalizer, stack_queries([first]))[0].numpy()
         assert not np.allclose(expected, first.a_ref)
-    np.testing.assert_allclose(np.stack(actions[:10]), expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(actions[:10], expected, rtol=1e-5, atol=1e-6)
     assert policy.route_counts == {route: 2}
     # the second query saw the wrench of the 10 steps in between through its history
     assert not np.allclose(queries[1].wrench_history, queries[0].wrench_history)
@@ -79,28 +89,48 @@ def test_the_base_route_can_run_the_reference_chunk_for_several_queries(small_re
     query's chunk for 10 steps, although the reference is still queried every K steps (the estimator routes
     on each), then the third query's."""
     from lerobot_torl.policies.torl.configuration_torl import TorlConfig
-    from lerobot_torl.policies.torl.modeling_torl import TorlPolicy, save_torl_policy
 
     policy_dir, tok_dir, _ = small_reference
     cfg = TorlConfig(
         reference_path=str(policy_dir), token_encoder_path=str(tok_dir), chunk_steps=5, base_chunk_steps=10
     )
-    policy = TorlPolicy.from_pretrained(save_torl_policy(tmp_path / "torl", cfg))
-    policy.reset()
-    rng = np.random.default_rng(0)
-    queries = []
-    original = policy.reference.query_lerobot
-    policy.reference.query_lerobot = lambda raw, history: (
-        queries.append(original(raw, history)) or queries[-1]
-    )
-    actions = np.stack(
-        [policy.select_action(lerobot_batch(sim_like_observation(rng)))[0].numpy() for _ in range(12)]
-    )
+    policy, queries, actions = run_recording_queries(cfg, tmp_path / "torl", 12)
     assert len(queries) == 3 and policy.route_counts == {"base": 3}  # steps 0, 5 and 10
-    assert queries[0].a_plan.shape == (10, 7)
+    assert queries[0].a_plan.shape == (10, 7) and queries[0].w_plan.shape == (10, 12)
     np.testing.assert_allclose(actions[:10], queries[0].a_plan, rtol=1e-5, atol=1e-6)
     assert not np.allclose(actions[5:10], queries[1].a_ref)  # the second query's chunk was not executed
     np.testing.assert_allclose(actions[10:], queries[2].a_plan[:2], rtol=1e-5, atol=1e-6)
+
+
+def test_a_refiner_refines_the_base_plans_a_ref(small_reference, tmp_path):
+    """K = 5, base_chunk_steps = 10, the refiner's route: the second query's context holds the first query's
+    steps 5-9 (the plan the base would be executing) as A_ref and W_ref, not the second query's own chunk."""
+    import dataclasses
+
+    from lerobot_torl.policies.torl.configuration_torl import TorlConfig
+    from lerobot_torl.rl.refiner.context import stack_queries
+    from lerobot_torl.rl.refiner.learner import load_actor, policy_chunk
+
+    policy_dir, tok_dir, width = small_reference
+    dims = ContextDims(z_vla=width, chunk=5)
+    cfg_refiner = RefinerConfig(dims=dims, hidden_dim=32, actor_layers=2, critic_layers=2, group_embed_dim=16)
+    refiner = Learner(cfg_refiner, LearnerConfig()).save_checkpoint(tmp_path / "refiner")
+    cfg = TorlConfig(
+        reference_path=str(policy_dir),
+        token_encoder_path=str(tok_dir),
+        refiners={"latch_lock": str(refiner)},
+        fixed_route="latch_lock",
+        chunk_steps=5,
+        base_chunk_steps=10,
+    )
+    policy, queries, actions = run_recording_queries(cfg, tmp_path / "torl", 10)
+    assert len(queries) == 2
+    first, second = (q.validated(dims) for q in queries)
+    planned = dataclasses.replace(second, a_ref=first.a_plan[5:10], w_ref=first.w_plan[5:10])
+    assert not np.allclose(planned.a_ref, second.a_ref)
+    actor, normalizer, _ = load_actor(refiner)
+    expected = policy_chunk(actor, normalizer, stack_queries([planned]))[0].numpy()
+    np.testing.assert_allclose(actions[5:], expected, rtol=1e-5, atol=1e-6)
 
 
 def test_base_chunk_steps_must_be_a_multiple_of_k():

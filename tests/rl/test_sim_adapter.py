@@ -174,14 +174,11 @@ def test_torl_online_on_the_twin_routes_by_the_estimator_and_gate(tmp_path):
 
     # torl-online's scored trials route the same way: an estimator that never names the stage keeps the refiner out
     scripted_predictions(reference.router, [("base", 0.99)] * 1000)
-    refined, based = [], []
-    act, base = runner._act, runner.base_plan.next_chunk
-    runner._act = lambda query, use_actor, explore: (
-        refined.append(use_actor) or act(query, use_actor, explore)
-    )
-    runner.base_plan.next_chunk = lambda query: based.append(1) or base(query)
+    routed = []
+    act = runner._act
+    runner._act = lambda query, use_actor, explore: routed.append(use_actor) or act(query, use_actor, explore)
     runner.evaluate(1, use_actor=True)
-    assert based and not refined  # every chunk on the base route, none asked of the actor
+    assert routed and not any(routed)
     env.close()
 
 

@@ -1,8 +1,8 @@
 """``TorlPolicy``: frozen reference -> stage estimator -> route gate -> refiner or base, K-step receding horizon.
 
 Every K steps (per batch row) it runs one reference query (A_ref, W_ref, z_vla from a single VLA forward),
-routes it (estimator + gate, or ``fixed_route``), and queues either the refiner's chunk or the base route's
-(A_ref, or with ``base_chunk_steps`` the next K steps of the reference chunk it is executing); the
+routes it (estimator + gate, or ``fixed_route``), and queues either the refiner's chunk or A_ref (with
+``base_chunk_steps``, A_ref is the next K steps of the reference chunk the base is executing: ``BasePlan``); the
 other steps pop the queue. The wrench history the refiners and the estimator need is kept from the
 per-step ``observation.wrench`` it sees.
 """
@@ -153,7 +153,9 @@ class TorlPolicy(PreTrainedPolicy):
         return self.select_action(batch).unsqueeze(1)
 
     def _plan(self, row: _Row, raw: dict) -> np.ndarray:
-        query = self.reference.query_lerobot(raw, row.history.array()).validated(self.dims)
+        query = row.base_plan.apply(
+            self.reference.query_lerobot(raw, row.history.array()).validated(self.dims)
+        )
         self.queries += 1
         route = self.config.fixed_route
         if row.router is not None:
@@ -162,8 +164,7 @@ class TorlPolicy(PreTrainedPolicy):
         row.route = route
         self.route_counts[route] = self.route_counts.get(route, 0) + 1
         if route == BASE_ROUTE or route not in self.refiners:
-            return row.base_plan.next_chunk(query)
-        row.base_plan.reset()  # a refiner's chunk moves the arm off the base's plan
+            return query.a_ref
         actor, normalizer, _ = self.refiners[route]
         return policy_chunk(actor, normalizer, stack_queries([query]))[0].cpu().numpy()
 

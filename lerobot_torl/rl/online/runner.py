@@ -129,8 +129,8 @@ class OnlineRunner:
         max_idle_episodes: int = 20,
         base_chunk_steps: int | None = None,
     ):
-        """``base_chunk_steps``: how many steps of one reference chunk the base route executes (``BasePlan``;
-        None = K, the paper's receding horizon)."""
+        """``base_chunk_steps``: how many steps of one reference chunk A_ref is taken from (``BasePlan``; None = K,
+        the paper's receding horizon)."""
         self.env, self.reference = env, reference
         self.base_plan = BasePlan(base_chunk_steps or refiner.dims.chunk, refiner.dims.chunk)
         self.schedule = schedule
@@ -276,21 +276,20 @@ class OnlineRunner:
         store: bool = True,
         seed: int | None = None,
     ) -> EpisodeStats:
-        """One episode. Only chunks routed to the refiner (the env's ``in_window``) are its transitions: outside the window the base route executes the reference (``BasePlan``) and nothing is stored.
+        """One episode. Only chunks routed to the refiner (the env's ``in_window``) are its transitions: outside the window the reference's A_ref is executed and nothing is stored.
         The last chunk before a window exit is stored with ``segment_end``: it bootstraps onto the first
         out-of-window context like a time-limit cut, and is never a boundary (docs/online.md).
 
-        Inside the window the refiner's chunk runs (``use_actor``) or, while collecting warmup data, the query's
-        A_ref; the reference's own trials (``use_actor`` and ``store`` both off) have no refiner, so there the base
-        route runs every chunk, as the deployed ``torl`` policy without refiners does."""
+        Every query's A_ref is the base's plan (``BasePlan``: with ``base_chunk_steps`` > K, the next K steps of
+        the reference chunk being executed), inside the window too, where the refiner refines it."""
         start = time.perf_counter()
         episode = self.replay.next_episode_index
         dims = self.learner.refiner_cfg.dims
         obs = self.env.reset(seed=seed)
         self.reference.reset()
         self.base_plan.reset()
-        has_refiner = use_actor or store
-        query = self.reference.query(obs).validated(dims)  # an estimator-routed reference routes here
+        # an estimator-routed reference routes here; A_ref is the base's plan (BasePlan)
+        query = self.base_plan.apply(self.reference.query(obs).validated(dims))
         active = self.env.in_window(obs)
         human_flags, chunks, success, stored = [], 0, False, 0
         version = self.snapshot.refresh() if use_actor else -1
@@ -298,14 +297,16 @@ class OnlineRunner:
             stage = self.env.stage_index(obs)
             if use_actor:
                 version = self.snapshot.refresh()
-            if active and has_refiner:
-                proposal = self._act(query, use_actor, explore=phase == "online")
-                self.base_plan.reset()  # the base did not execute this chunk: its plan no longer applies
-            else:
-                proposal = self.base_plan.next_chunk(query)
+            proposal = self._act(query, use_actor and active, explore=phase == "online")
             obs, outcome = self.env.execute(proposal, allow_intervention=allow_intervention)
             end = outcome.terminated or outcome.truncated
-            next_query = None if outcome.terminated else self.reference.query(obs).validated(dims)
+            if np.any(outcome.is_human):
+                self.base_plan.reset()  # the plan was made for a path the supervisor has left: re-plan
+            next_query = (
+                None
+                if outcome.terminated
+                else self.base_plan.apply(self.reference.query(obs).validated(dims))
+            )
             next_active = not end and self.env.in_window(obs)
             n = len(outcome.is_human)
             if store and active:

@@ -35,9 +35,10 @@ class ReferenceQuery:
     z_vla: (D,) compact VLA token. proprio: (7,) q_t at query time (rad, m). a_ref: (K, 7) first K steps of
     the reference chunk, absolute joint targets. w_ref: (K, 12) predicted wrench, absolute (residuals
     already added back to w_t). wrench: (12,) current measured w_t. wrench_history: (J, 12) measured
-    samples oldest first, raw (the last one is w_t; the refiner centres them itself). a_plan: (H, 7) the
-    reference's whole absolute chunk (H >= K), when the reference predicts one; not part of the context, only
-    what a base route that runs the reference's chunk for longer than K steps executes (``BasePlan``).
+    samples oldest first, raw (the last one is w_t; the refiner centres them itself). a_plan (H, 7) and
+    w_plan (H, 12): the reference's whole chunk (H >= K) and its predicted wrench, when the reference predicts
+    them; not part of the context, only what a base route that runs the reference's chunk for longer than K
+    steps takes its A_ref and W_ref from (``BasePlan``).
     """
 
     z_vla: np.ndarray
@@ -47,6 +48,7 @@ class ReferenceQuery:
     wrench: np.ndarray
     wrench_history: np.ndarray
     a_plan: np.ndarray | None = None
+    w_plan: np.ndarray | None = None
 
     def validated(self, dims: ContextDims) -> "ReferenceQuery":
         """Float32 copies with the shapes of ``dims``; a wrong shape or a NaN names the field."""
@@ -58,16 +60,19 @@ class ReferenceQuery:
             if not np.isfinite(value).all():
                 raise ValueError(f"ReferenceQuery.{name} contains NaN or inf")
             out[name] = value
-        plan = None
-        if self.a_plan is not None:
-            plan = np.asarray(self.a_plan, dtype=np.float32)
-            if plan.ndim != 2 or plan.shape[0] < dims.chunk or plan.shape[1] != dims.action:
-                raise ValueError(
-                    f"ReferenceQuery.a_plan has shape {plan.shape}, expected (H >= {dims.chunk}, {dims.action})"
-                )
-            if not np.isfinite(plan).all():
-                raise ValueError("ReferenceQuery.a_plan contains NaN or inf")
-        return ReferenceQuery(**out, a_plan=plan)
+        plans = {}
+        for name, width in (("a_plan", dims.action), ("w_plan", dims.wrench)):
+            plan = getattr(self, name)
+            if plan is not None:
+                plan = np.asarray(plan, dtype=np.float32)
+                if plan.ndim != 2 or plan.shape[0] < dims.chunk or plan.shape[1] != width:
+                    raise ValueError(
+                        f"ReferenceQuery.{name} has shape {plan.shape}, expected (H >= {dims.chunk}, {width})"
+                    )
+                if not np.isfinite(plan).all():
+                    raise ValueError(f"ReferenceQuery.{name} contains NaN or inf")
+            plans[name] = plan
+        return ReferenceQuery(**out, **plans)
 
     def as_dict(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name) for name in CONTEXT_FIELDS}
