@@ -1,5 +1,6 @@
 """``torl-doctor``: import every lerobot_torl registration and say what LeRobot can now see; check that LeRobot's
-video decoder (torchcodec on FFmpeg's libraries, else PyAV) reads an MP4 as LeRobot records it, and say how to fix it."""
+video decoder (torchcodec on FFmpeg's libraries, else PyAV) reads an MP4 as LeRobot records it, and say how to fix it;
+check that MuJoCo is the release the twin's scores were measured with."""
 
 from __future__ import annotations
 
@@ -130,6 +131,25 @@ def _decode_probe_video(path: Path, backend: str) -> tuple[int, ...]:
     return tuple(frames.shape[1:])
 
 
+def check_mujoco_version() -> tuple[str, str, str]:
+    """(status, what, how to fix) for the installed MuJoCo against the release ``pyproject.toml`` pins: the twin's
+    scores belong to one release (docs/sim.md, "The MuJoCo version")."""
+    import mujoco
+
+    requires = importlib.metadata.requires("lerobot_policy_torl") or []
+    pinned = next(
+        (r.split("==", 1)[1].split(";")[0].strip() for r in requires if r.startswith("mujoco==")), None
+    )
+    what = f"mujoco {mujoco.__version__}"
+    if pinned is None or mujoco.__version__ == pinned:
+        return "ok", what, ""
+    return (
+        "WARN",
+        f"{what}, but the twin's scores were measured with mujoco {pinned}",
+        f"pip install 'mujoco=={pinned}' (docs/sim.md, 'The MuJoCo version': cup_torl 22/30 with 4.1.0, 11/30 with 4.2.0)",
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="torl-doctor",
@@ -166,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     for kind, names in _registered_choices().items():
         mine = [n for n in names if any(tag in n for tag in ours)]
         print(f"{kind}: {', '.join(mine) if mine else '(none from lerobot_torl)'}")
+    status, what, detail = check_mujoco_version()
+    print(f"[{status:<4}] {what}")
+    if detail:
+        print(f"       {detail}")
     video_failed = False
     if not args.no_video:
         for status, what, detail in check_video_decoding():

@@ -3,6 +3,7 @@ set-up script finds a suitable Python on its own."""
 
 from __future__ import annotations
 
+import importlib.metadata
 import subprocess
 import sys
 import textwrap
@@ -128,6 +129,22 @@ def test_doctor_reports_a_broken_registration_with_its_error():
     assert result.returncode == 1
     assert "[FAIL] lerobot_torl.does_not_exist: a missing module" in result.stdout
     assert "No module named 'lerobot_torl.does_not_exist'" in result.stdout
+
+
+def test_doctor_checks_mujoco_against_the_pinned_release(monkeypatch):
+    import mujoco
+
+    from lerobot_torl.doctor import check_mujoco_version
+
+    pinned = next(
+        r.split("==")[1]
+        for r in importlib.metadata.requires("lerobot_policy_torl")
+        if r.startswith("mujoco==")
+    )
+    assert check_mujoco_version() == ("ok", f"mujoco {pinned}", "")  # the set-up installs the pinned release
+    monkeypatch.setattr(mujoco, "__version__", "9.9.9")
+    status, what, fix = check_mujoco_version()
+    assert status == "WARN" and f"measured with mujoco {pinned}" in what and f"mujoco=={pinned}" in fix
 
 
 def _fake_python(directory: Path, name: str, version: str) -> None:
