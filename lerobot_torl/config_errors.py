@@ -58,6 +58,12 @@ def check_range(
         raise ConfigError(f"{flag} must be in {span}, got {value!r}")
 
 
+def check_multiple(flag: str, value: int | None, of: int, of_flag: str) -> None:
+    """``value`` (when given) is a positive multiple of ``of`` (the value of ``of_flag``)."""
+    if value is not None and (value < of or value % of):
+        raise ConfigError(f"{flag}={value} must be a positive multiple of {of_flag}={of}")
+
+
 def check_dir(flag: str, value: str | None) -> None:
     """``value`` (when given) is an existing local directory."""
     if value is not None and not Path(value).expanduser().is_dir():

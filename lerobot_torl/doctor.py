@@ -146,7 +146,7 @@ def check_mujoco_version() -> tuple[str, str, str]:
     return (
         "WARN",
         f"{what}, but the twin's scores were measured with mujoco {pinned}",
-        f"pip install 'mujoco=={pinned}' (docs/sim.md, 'The MuJoCo version': cup_torl 22/30 with 4.1.0, 11/30 with 4.2.0)",
+        f"pip install 'mujoco=={pinned}' (docs/sim.md, 'The MuJoCo version': the shipped policies score differently on another release)",
     )
 
 

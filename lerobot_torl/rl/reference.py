@@ -54,8 +54,8 @@ class BasePlan:
     ``steps`` = a multiple of K: the chunk of the query that started the plan, ``steps`` steps of it, K at a
     time; the queries in between still run (the estimator routes on each) but their own chunks are not used.
     The base route executes that A_ref and a refiner sees it in its context and is pulled to it by its BC term,
-    so the reference it refines is the reference as it was scored. It is how a reference that needs its whole chunk (the shipped ``cup_torl``:
-    22/30 whole, 8/30 at K = 10; docs/online.md, "The base route's horizon") runs inside Stage II.
+    so the reference it refines is the reference as it was scored: how a reference that needs its whole chunk
+    (the shipped ``cup_torl``; docs/online.md, "The base route's horizon") runs inside Stage II.
     """
 
     def __init__(self, steps: int, chunk: int, flag: str = "--base_chunk_steps"):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from lerobot.configs import PreTrainedConfig
 
-from lerobot_torl.config_errors import ConfigError
+from lerobot_torl.config_errors import ConfigError, check_multiple
 from lerobot_torl.policies.inference_only import InferenceOnlyConfig
 
 
@@ -42,13 +42,9 @@ class TorlConfig(InferenceOnlyConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.base_chunk_steps is not None and (
-            self.base_chunk_steps < self.chunk_steps or self.base_chunk_steps % self.chunk_steps
-        ):
-            raise ConfigError(
-                f"--policy.base_chunk_steps={self.base_chunk_steps} must be a positive multiple of "
-                f"--policy.chunk_steps={self.chunk_steps}"
-            )
+        check_multiple(
+            "--policy.base_chunk_steps", self.base_chunk_steps, self.chunk_steps, "--policy.chunk_steps"
+        )
         if self.fixed_route != "base" and self.fixed_route not in self.refiners:
             raise ConfigError(
                 f"--policy.fixed_route={self.fixed_route!r} has no refiner; refiners: {sorted(self.refiners)}"

@@ -45,6 +45,7 @@ from lerobot_torl.config_errors import (
     check_choice,
     check_dir,
     check_dir_or_repo,
+    check_multiple,
     check_range,
     parse_or_exit,
 )  # noqa: E402
@@ -259,11 +260,7 @@ class TorlOnlineConfig:
         check_range("--eval_episodes", self.eval_episodes, low=0, allow_none=True)
         check_range("--torch_threads", self.torch_threads, low=0)
         check_range("--learner_port", self.learner_port, 1, 65535)
-        k = ContextDims().chunk
-        if self.base_chunk_steps is not None and (self.base_chunk_steps < k or self.base_chunk_steps % k):
-            raise ConfigError(
-                f"--base_chunk_steps={self.base_chunk_steps} must be a positive multiple of K={k}"
-            )
+        check_multiple("--base_chunk_steps", self.base_chunk_steps, ContextDims().chunk, "K")
         if self.eval_episodes is None:
             self.eval_episodes = 0 if on_robot else 30
 
